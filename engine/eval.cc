@@ -1,0 +1,144 @@
+#include "engine/eval.h"
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <map>
+#include <nlohmann/json.hpp>
+
+#include "engine/core/bundle.h"
+#include "engine/core/check.h"
+#include "engine/core/ply_io.h"
+#include "engine/core/point_reader.h"
+#include "engine/core/pose_io.h"
+#include "engine/report.h"
+#include "engine/scoring.h"
+
+namespace limner {
+namespace {
+
+double Median(std::vector<double> v) {
+  if (v.empty()) return 0;
+  std::sort(v.begin(), v.end());
+  const size_t n = v.size();
+  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+// Mean pixel displacement between the projections of the points the
+// reference pose sees and the same points under the estimated pose.
+double ReprojectionDisplacement(const PointCloud& map, const Camera& camera,
+                                const Rigid3d& reference, const Rigid3d& estimate,
+                                int max_points) {
+  const Rigid3d ref_cw = reference.Inverse(), est_cw = estimate.Inverse();
+  std::vector<size_t> inside;
+  for (size_t i = 0; i < map.size(); ++i) {
+    Eigen::Vector2d uv;
+    const Eigen::Vector3d pc = ref_cw * map.positions[i];
+    if (pc.norm() > 60.0) continue;
+    if (camera.Project(pc, &uv) && camera.InImage(uv)) inside.push_back(i);
+  }
+  if (inside.empty()) return 0;
+  const size_t stride = std::max<size_t>(1, inside.size() / max_points);
+  double sum = 0;
+  size_t n = 0;
+  for (size_t k = 0; k < inside.size(); k += stride) {
+    Eigen::Vector2d a, b;
+    camera.Project(ref_cw * map.positions[inside[k]], &a);
+    if (!camera.Project(est_cw * map.positions[inside[k]], &b)) continue;
+    sum += (a - b).norm();
+    ++n;
+  }
+  return n ? sum / n : 0;
+}
+
+}  // namespace
+
+std::string EvaluateColoring(const EvalOptions& options) {
+  namespace fs = std::filesystem;
+  const fs::path gt = fs::path(options.bundle_dir) / "ground_truth";
+  LIMNER_CHECK(fs::is_directory(gt), gt.string() << ": no ground_truth directory in the bundle");
+  const Bundle bundle = LoadBundle(options.bundle_dir);
+  const PointCloud map = ReadMap(bundle.map_path);
+  const ColoredCloud truth = ReadColoredPly((gt / "colors.ply").string());
+  LIMNER_CHECK(truth.size() == map.size(), (gt / "colors.ply").string()
+                                               << ": " << truth.size() << " rows but the map has "
+                                               << map.size() << " points");
+  std::vector<double> visible_images = ReadPlyProperty((gt / "colors.ply").string(), "visible_images");
+  const ColoredCloud colored = ReadColoredPly(options.colored_path);
+
+  // Color error over colored points; coverage over truly visible ones.
+  std::vector<int32_t> image_of(map.size(), -1);
+  std::vector<Rgb> rgb_of(map.size());
+  for (size_t k = 0; k < colored.size(); ++k) {
+    const uint32_t i = colored.source_index[k];
+    LIMNER_CHECK(i < map.size(), options.colored_path << ": row " << k << " has source_index " << i
+                                                       << " beyond the map's " << map.size()
+                                                       << " points");
+    image_of[i] = colored.image_id.empty() ? 0 : colored.image_id[k];
+    rgb_of[i] = colored.rgb[k];
+  }
+  double err[3] = {0, 0, 0};
+  size_t colored_count = 0, visible = 0, visible_colored = 0, colored_not_visible = 0;
+  for (size_t i = 0; i < map.size(); ++i) {
+    const bool is_visible = visible_images[i] > 0;
+    visible += is_visible;
+    if (image_of[i] < 0) continue;
+    ++colored_count;
+    visible_colored += is_visible;
+    colored_not_visible += !is_visible;
+    for (int c = 0; c < 3; ++c) err[c] += std::abs(int(rgb_of[i][c]) - int(truth.rgb[i][c]));
+  }
+  nlohmann::json out;
+  const double denom = std::max<size_t>(1, colored_count);
+  out["color_error"] = {{"red", err[0] / denom},
+                        {"green", err[1] / denom},
+                        {"blue", err[2] / denom},
+                        {"overall", (err[0] + err[1] + err[2]) / (3 * denom)}};
+  out["points"] = map.size();
+  out["colored"] = colored_count;
+  out["visible"] = visible;
+  out["colored_not_visible"] = colored_not_visible;
+  out["coverage"] = visible ? double(visible_colored) / visible : 0.0;
+
+  // Pose errors against the reference, for the report's poses (or coarse).
+  const std::vector<NamedPose> reference = ReadImagePoses((gt / "reference_poses.txt").string());
+  std::map<std::string, Rigid3d> estimate;
+  std::map<std::string, std::string> status;
+  if (!options.report_path.empty()) {
+    for (const ReportImage& r : ReadReportImages(options.report_path)) {
+      estimate[r.name] = r.world_from_camera;
+      status[r.name] = r.status;
+    }
+  } else {
+    for (const BundleImage& im : bundle.images) estimate[im.name] = im.world_from_camera_coarse;
+  }
+  std::map<std::string, const BundleImage*> by_name;
+  for (const BundleImage& im : bundle.images) by_name[im.name] = &im;
+  nlohmann::json images = nlohmann::json::array();
+  std::vector<double> rot, trans, disp;
+  for (const NamedPose& ref : reference) {
+    auto it = estimate.find(ref.name);
+    auto bt = by_name.find(ref.name);
+    if (it == estimate.end() || bt == by_name.end()) continue;
+    const Camera& camera = bundle.cameras.at(bt->second->camera);
+    const double r = RotationDistanceDeg(ref.pose.rotation, it->second.rotation);
+    const double t = (ref.pose.translation - it->second.translation).norm() * 100.0;
+    const double d = ReprojectionDisplacement(map, camera, ref.pose, it->second,
+                                              options.max_points_per_image);
+    rot.push_back(r), trans.push_back(t), disp.push_back(d);
+    nlohmann::json j = {{"name", ref.name},
+                        {"rotation_error_deg", r},
+                        {"translation_error_cm", t},
+                        {"reprojection_displacement_px", d}};
+    if (status.count(ref.name)) j["status"] = status[ref.name];
+    images.push_back(std::move(j));
+  }
+  out["poses"] = {{"source", options.report_path.empty() ? "bundle coarse poses" : "report"},
+                  {"median_rotation_error_deg", Median(rot)},
+                  {"median_translation_error_cm", Median(trans)},
+                  {"median_reprojection_displacement_px", Median(disp)},
+                  {"images", std::move(images)}};
+  return out.dump(2) + "\n";
+}
+
+}  // namespace limner

@@ -1,0 +1,134 @@
+#include "engine/pipeline.h"
+
+#include <chrono>
+#include <cstdio>
+#include <mutex>
+#include <opencv2/imgcodecs.hpp>
+
+#include "engine/core/check.h"
+#include "engine/parallel.h"
+
+namespace limner {
+namespace {
+
+double MsSince(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+cv::Mat LoadImageChecked(const BundleImage& image, const Camera& camera) {
+  cv::Mat pixels = cv::imread(image.path, cv::IMREAD_COLOR);
+  LIMNER_CHECK(!pixels.empty(), image.path << ": cannot decode image (not a PNG/JPEG, or corrupt)");
+  LIMNER_CHECK(pixels.cols == camera.width && pixels.rows == camera.height,
+               image.path << ": image is " << pixels.cols << "x" << pixels.rows << " but camera '"
+                          << camera.name << "' is " << camera.width << "x" << camera.height);
+  return pixels;
+}
+
+}  // namespace
+
+void ColorizeOptions::Validate() const {
+  LIMNER_CHECK(std::isfinite(prior_reprojection_px) && prior_reprojection_px >= 0,
+               "prior_reprojection_px must be >= 0");
+  LIMNER_CHECK(threads >= 0, "threads must be >= 0, got " << threads);
+  scene.Validate();
+  normals.Validate();
+  colorizer.Validate();
+  score.Validate();
+  exposure.Validate();
+}
+
+ColorizeResult ColorizeBundle(const Bundle& bundle, const PointCloud& map,
+                              const ColorizeOptions& options) {
+  options.Validate();
+  LIMNER_CHECK(map.size() > 0, bundle.map_path << ": the map holds no points");
+  LIMNER_CHECK(map.size() < (1ull << 32), "maps of 2^32 points or more need the tile store");
+  LIMNER_CHECK(bundle.images.size() < 65535, "at most 65534 images per session");
+  auto say = [&](const std::string& line) {
+    if (options.progress) std::fprintf(stderr, "%s\n", line.c_str());
+  };
+
+  ColorizeResult result;
+  result.points = map.size();
+  result.merge = options.merge;
+  auto t0 = std::chrono::steady_clock::now();
+  say("colorize: estimating normals for " + std::to_string(map.size()) + " points");
+  NormalOptions normal_options = options.normals;
+  normal_options.threads = options.threads;
+  const SurfaceGeometry geometry = EstimateSurfaceGeometry(map, normal_options);
+  result.normals_ms = MsSince(t0);
+
+  const size_t num_images = bundle.images.size();
+  result.images.resize(num_images);
+  result.candidates.resize(num_images);
+  t0 = std::chrono::steady_clock::now();
+  std::mutex progress_mutex;
+  size_t done = 0;
+  // One scene job per image; each job is single-threaded, jobs run in parallel.
+  ParallelFor(
+      num_images, options.threads,
+      [&](size_t begin, size_t end) {
+        for (size_t i = begin; i < end; ++i) {
+          const auto job_start = std::chrono::steady_clock::now();
+          const BundleImage& entry = bundle.images[i];
+          const Camera& camera = bundle.cameras.at(entry.camera);
+          ImageResult& r = result.images[i];
+          r.name = entry.name;
+          r.camera = entry.camera;
+          r.world_from_camera_coarse = entry.world_from_camera_coarse;
+          r.world_from_camera = entry.world_from_camera_coarse;
+          r.reprojection_error_px = options.prior_reprojection_px;
+          r.status = "coarse";
+          if (options.refine) r.message = "target-free refinement is not available in this build";
+          const cv::Mat pixels = LoadImageChecked(entry, camera);
+          Scene scene;
+          ExtractScene(geometry, &map.intensity, 0, camera, r.world_from_camera, options.scene,
+                       &scene);
+          ImageView view{pixels.data, pixels.cols, pixels.rows, pixels.step};
+          ColorizeImage(scene, camera, r.world_from_camera, view, static_cast<uint16_t>(i),
+                        static_cast<float>(r.reprojection_error_px), options.colorizer,
+                        &result.candidates[i]);
+          r.scene_points = scene.size();
+          r.candidates = result.candidates[i].size();
+          r.time_ms = MsSince(job_start);
+          std::lock_guard<std::mutex> lock(progress_mutex);
+          ++done;
+          say("colorize: image " + std::to_string(done) + "/" + std::to_string(num_images) + " " +
+              entry.name + ": " + std::to_string(r.candidates) + " candidates");
+        }
+      },
+      1);
+  result.images_ms = MsSince(t0);
+
+  t0 = std::chrono::steady_clock::now();
+  result.normalizers = ComputeNormalizers(result.candidates, options.score);
+  ScoreCandidates(result.normalizers, options.score, &result.candidates, options.threads);
+  const std::vector<float> gains =
+      EstimateExposureGains(map.size(), result.candidates, options.exposure);
+  for (size_t i = 0; i < num_images; ++i) result.images[i].exposure_gain = gains[i];
+  result.merged = MergeCandidates(map.size(), result.candidates, gains, options.merge);
+  for (int32_t id : result.merged.image_id)
+    if (id >= 0) ++result.images[id].points_colored;
+  result.merge_ms = MsSince(t0);
+  say("colorize: " + std::to_string(result.merged.colored) + " of " + std::to_string(map.size()) +
+      " points colored (" + MergeModeName(options.merge) + ")");
+  return result;
+}
+
+MergedColors Remerge(const ColorizeResult& result, MergeMode mode) {
+  std::vector<float> gains;
+  for (const auto& image : result.images) gains.push_back(image.exposure_gain);
+  return MergeCandidates(result.points, result.candidates, gains, mode);
+}
+
+ColoredCloud ToColoredCloud(const PointCloud& map, const MergedColors& merged) {
+  ColoredCloud out;
+  out.positions = map.positions;
+  out.rgb = merged.rgb;
+  out.image_id = merged.image_id;
+  out.score = merged.score;
+  out.source_index.resize(map.size());
+  for (size_t i = 0; i < map.size(); ++i) out.source_index[i] = static_cast<uint32_t>(i);
+  return out;
+}
+
+}  // namespace limner

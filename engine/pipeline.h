@@ -1,0 +1,74 @@
+// The offline pipeline from a bundle to merged colors: normals, one scene
+// job per image (extract, visibility, sample), scoring, exposure
+// compensation, merge. The daemon runs the same stages through the store.
+#pragma once
+
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "engine/candidate.h"
+#include "engine/core/bundle.h"
+#include "engine/core/point_cloud.h"
+#include "engine/exposure.h"
+#include "engine/image_colorizer.h"
+#include "engine/merge.h"
+#include "engine/scene.h"
+#include "engine/scoring.h"
+#include "engine/surface_geometry.h"
+
+namespace limner {
+
+struct ColorizeOptions {
+  MergeMode merge = MergeMode::kReliability;
+  bool refine = true;
+  // The reprojection error assumed for an image whose pose was not refined:
+  // the reprojection term of its candidates' scores.
+  float prior_reprojection_px = 2.0f;
+  int threads = 0;  // 0 = all cores
+  bool progress = false;
+  SceneOptions scene;
+  NormalOptions normals;
+  ImageColorizerOptions colorizer;
+  ScoreOptions score;
+  ExposureOptions exposure;
+  void Validate() const;
+};
+
+struct ImageResult {
+  std::string name;
+  std::string camera;
+  std::string status = "coarse";  // "refined" | "coarse" | "failed"
+  std::string message;            // why refinement was rejected or the job failed
+  Rigid3d world_from_camera;
+  Rigid3d world_from_camera_coarse;
+  double reprojection_error_px = 0;
+  size_t scene_points = 0;
+  size_t candidates = 0;
+  size_t points_colored = 0;  // points whose chosen color came from this image
+  float exposure_gain = 1.0f;
+  double time_ms = 0;
+};
+
+struct ColorizeResult {
+  std::vector<ImageResult> images;
+  std::vector<CandidateList> candidates;  // per image, scored
+  ScoreNormalizers normalizers;
+  MergedColors merged;
+  MergeMode merge = MergeMode::kReliability;
+  size_t points = 0;
+  double normals_ms = 0, images_ms = 0, merge_ms = 0;
+};
+
+using ProgressFn = std::function<void(const std::string&)>;
+
+// Runs every stage on an in-memory map. Throws limner::Error on bad input.
+ColorizeResult ColorizeBundle(const Bundle& bundle, const PointCloud& map,
+                              const ColorizeOptions& options);
+
+// Re-merges existing scored candidates in another mode (no recomputation).
+MergedColors Remerge(const ColorizeResult& result, MergeMode mode);
+
+ColoredCloud ToColoredCloud(const PointCloud& map, const MergedColors& merged);
+
+}  // namespace limner

@@ -1,0 +1,60 @@
+// Visibility of sparse LiDAR points in one view: a coarse z-buffer whose
+// splats grow as points get closer (sized by the local point spacing, so
+// gaps between scan lines do not let hidden surfaces show through), a depth
+// tolerance that widens on slanted surfaces, and a mask of depth
+// discontinuities where colors bleed across edges.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+namespace limner {
+
+struct VisibilityOptions {
+  int cell_px = 2;                 // z-buffer cell size in pixels
+  float splat_scale = 0.75f;       // splat radius = splat_scale * spacing * f / z
+  int max_splat_cells = 12;        // caps the splat of very close points
+  float depth_tolerance_m = 0.15f; // a point is hidden if something is nearer by more than
+  float depth_tolerance_rel = 0.02f;  // tol = abs + rel * range + slope term
+  float edge_jump_m = 0.3f;        // depth steps larger than this (+ rel * z) are edges
+  float edge_jump_rel = 0.05f;
+  int edge_dilate_cells = 1;       // grows the edge mask on both sides
+  float border_px = 16.0f;         // candidates this close to the border are flagged
+  void Validate() const;
+};
+
+// Projected points of one view, in structure-of-arrays form.
+struct ProjectedPoints {
+  std::vector<float> u, v, z;      // pixel and depth (camera z)
+  std::vector<float> splat_px;     // splat radius in pixels
+  std::vector<uint32_t> scene_index;
+  void clear() { u.clear(), v.clear(), z.clear(), splat_px.clear(), scene_index.clear(); }
+  size_t size() const { return u.size(); }
+};
+
+class DepthBuffer {
+ public:
+  DepthBuffer(int image_width, int image_height, const VisibilityOptions& options);
+  void Splat(const ProjectedPoints& points);
+  // Marks cells at depth discontinuities (second difference of inverse depth
+  // above the jump threshold), dilated by edge_dilate_cells.
+  void ComputeEdgeMask();
+
+  int cell_of(float u, float v) const {
+    return static_cast<int>(v * inv_cell_) * cols_ + static_cast<int>(u * inv_cell_);
+  }
+  float depth(int cell) const { return depth_[cell]; }
+  bool edge(int cell) const { return edge_[cell] != 0; }
+  int cols() const { return cols_; }
+  int rows() const { return rows_; }
+
+ private:
+  VisibilityOptions options_;
+  int cols_, rows_;
+  float inv_cell_;
+  std::vector<float> depth_;
+  std::vector<uint8_t> edge_;
+};
+
+}  // namespace limner
