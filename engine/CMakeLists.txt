@@ -1,7 +1,8 @@
 # limner_engine: scene extraction, visibility, coloring, scoring, merging,
 # alignment, the synthetic rig and evaluation. Knows nothing of HTTP or SQL.
 file(GLOB LIMNER_ENGINE_SOURCES CONFIGURE_DEPENDS
-  ${CMAKE_CURRENT_SOURCE_DIR}/*.cc ${CMAKE_CURRENT_SOURCE_DIR}/synth/*.cc)
+  ${CMAKE_CURRENT_SOURCE_DIR}/*.cc ${CMAKE_CURRENT_SOURCE_DIR}/synth/*.cc
+  ${CMAKE_CURRENT_SOURCE_DIR}/align/*.cc)
 add_library(limner_engine STATIC ${LIMNER_ENGINE_SOURCES})
 target_link_libraries(limner_engine
   PUBLIC limner_core Threads::Threads
