@@ -7,6 +7,8 @@
 #include <cstdint>
 #include <vector>
 
+#include "engine/default_init_allocator.h"
+
 namespace limner {
 
 enum CandidateFlags : uint8_t {
@@ -14,18 +16,21 @@ enum CandidateFlags : uint8_t {
   kCandidateNearBorder = 1 << 1,    // within the image border margin
 };
 
+// Trivial on purpose (no member initializers): per-image lists of a million
+// candidates are sized without zero-filling. Value-initialize (`Candidate c{}`)
+// when building one by hand.
 struct Candidate {
-  uint32_t point = 0;      // source_index of the point
-  uint16_t image = 0;      // index into the session's image list
-  uint8_t flags = 0;       // CandidateFlags
-  uint8_t rgb[3] = {0, 0, 0};
-  float u = 0, v = 0;      // pixel (distorted image coordinates)
-  float incidence_deg = 0; // angle between the surface normal and the viewing ray
-  float range_m = 0;       // camera centre to point
-  float reprojection_px = 0;
-  float score = 0;         // filled by ScoreCandidates
+  uint32_t point;        // source_index of the point
+  uint16_t image;        // index into the session's image list
+  uint8_t flags;         // CandidateFlags
+  uint8_t rgb[3];        // as sampled, before exposure compensation
+  float u, v;            // pixel (distorted image coordinates)
+  float incidence_deg;   // angle between the surface normal and the viewing ray
+  float range_m;         // camera centre to point
+  float reprojection_px; // the image pose's reprojection error
+  float score;           // filled by ScoreCandidates
 };
 
-using CandidateList = std::vector<Candidate>;
+using CandidateList = std::vector<Candidate, DefaultInitAllocator<Candidate>>;
 
 }  // namespace limner

@@ -6,13 +6,28 @@
 #include "engine/core/check.h"
 
 namespace limner {
+namespace {
+
+// acos to ~1e-4 rad (Abramowitz & Stegun 4.4.45); libm's is several times
+// slower and the score needs nowhere near full precision.
+inline float FastAcos(float x) {
+  const float ax = std::fabs(x);
+  float r = ((-0.0187293f * ax + 0.0742610f) * ax - 0.2121144f) * ax + 1.5707288f;
+  r *= std::sqrt(1.0f - ax);
+  return x >= 0 ? r : 3.14159265f - r;
+}
+
+inline uint8_t RoundToByte(float v) { return static_cast<uint8_t>(v + 0.5f); }
+
+}  // namespace
 
 void ProjectScene(const Scene& scene, const Camera& camera, const Rigid3d& world_from_camera,
                   const VisibilityOptions& options, ProjectedPoints* out) {
-  out->clear();
   const size_t n = scene.size();
-  out->u.reserve(n), out->v.reserve(n), out->z.reserve(n), out->splat_px.reserve(n);
-  out->scene_index.reserve(n);
+  // Sized once and trimmed at the end: push_back's checks cost more than the math.
+  out->u.resize(n), out->v.resize(n), out->z.resize(n), out->splat_px.resize(n);
+  out->range.resize(n), out->cos_incidence.resize(n), out->scene_index.resize(n);
+  size_t m = 0;
   const Rigid3d camera_from_world = world_from_camera.Inverse();
   const Eigen::Matrix3f R = camera_from_world.rotation.toRotationMatrix().cast<float>();
   const Eigen::Vector3f t = (camera_from_world * scene.origin).cast<float>();
@@ -23,12 +38,20 @@ void ProjectScene(const Scene& scene, const Camera& camera, const Rigid3d& world
     float uv[2];
     if (!camera.Project(pc.data(), uv)) continue;
     if (!(uv[0] >= 0 && uv[1] >= 0 && uv[0] <= max_u && uv[1] <= max_v)) continue;
-    out->u.push_back(uv[0]);
-    out->v.push_back(uv[1]);
-    out->z.push_back(pc.z());
-    out->splat_px.push_back(splat_k * scene.spacing[i] / pc.z());
-    out->scene_index.push_back(static_cast<uint32_t>(i));
+    out->u[m] = uv[0];
+    out->v[m] = uv[1];
+    out->z[m] = pc.z();
+    out->splat_px[m] = splat_k * scene.spacing[i] / pc.z();
+    const float range = pc.norm();
+    out->range[m] = range;
+    // An undetermined (zero) normal counts as grazing.
+    out->cos_incidence[m] = std::min(1.0f, std::fabs((R * scene.normals[i]).dot(pc)) /
+                                               std::max(range, 1e-6f));
+    out->scene_index[m] = static_cast<uint32_t>(i);
+    ++m;
   }
+  out->u.resize(m), out->v.resize(m), out->z.resize(m), out->splat_px.resize(m);
+  out->range.resize(m), out->cos_incidence.resize(m), out->scene_index.resize(m);
 }
 
 void ColorizeImage(const Scene& scene, const Camera& camera, const Rigid3d& world_from_camera,
@@ -39,42 +62,47 @@ void ColorizeImage(const Scene& scene, const Camera& camera, const Rigid3d& worl
                "image is " << image.width << "x" << image.height << " but camera '" << camera.name
                            << "' is " << camera.width << "x" << camera.height);
   const VisibilityOptions& vis = options.visibility;
-  ProjectedPoints pts;
+  // Reused per thread: a scene job runs image after image on the same worker.
+  thread_local ProjectedPoints pts;
   ProjectScene(scene, camera, world_from_camera, vis, &pts);
 
   DepthBuffer zbuf(camera.width, camera.height, vis);
   zbuf.Splat(pts);
   zbuf.ComputeEdgeMask();
 
-  const Eigen::Vector3f camera_center =
-      (world_from_camera.translation - scene.origin).cast<float>();
   const float border = vis.border_px;
   const float max_u = camera.width - 1 - border, max_v = camera.height - 1 - border;
   const float f_mean = static_cast<float>(0.5 * (camera.fx + camera.fy));
+  const float cell_px = static_cast<float>(vis.cell_px);
   ImageColorizeStats s;
   s.scene_points = scene.size();
   s.projected = pts.size();
-  out->reserve(out->size() + pts.size());
+  size_t next = out->size();
+  out->resize(next + pts.size());
   for (size_t k = 0; k < pts.size(); ++k) {
     const uint32_t i = pts.scene_index[k];
     const float z = pts.z[k];
-    const Eigen::Vector3f ray = scene.positions[i] - camera_center;
-    const float range = ray.norm();
-    const Eigen::Vector3f& n = scene.normals[i];
-    // cos of the incidence angle; an undetermined normal counts as grazing.
-    const float cos_inc = std::min(1.0f, std::fabs(n.dot(ray)) / std::max(range, 1e-6f));
-    const float tan_inc = std::min(5.0f, std::sqrt(std::max(0.0f, 1 - cos_inc * cos_inc)) /
-                                             std::max(cos_inc, 1e-3f));
-    // On a slanted surface, neighbours' flat splats sit nearer than the point
-    // by up to splat radius * depth slope: widen the tolerance by that much.
-    const float slope_term = tan_inc * pts.splat_px[k] * z / f_mean;
-    const float tol = vis.depth_tolerance_m + vis.depth_tolerance_rel * z + slope_term;
+    const float range = pts.range[k];
+    const float cos_inc = pts.cos_incidence[k];
     const int cell = zbuf.cell_of(pts.u[k], pts.v[k]);
-    if (z > zbuf.depth(cell) + tol) {
-      ++s.occluded;
-      continue;
+    const float base_tol = vis.depth_tolerance_m + vis.depth_tolerance_rel * z;
+    const float nearest = zbuf.depth(cell);
+    if (z > nearest + base_tol) {
+      // On a slanted surface one cell spans a range of depths, and the flat
+      // splats of neighbours sit nearer still: widen the tolerance by the
+      // depth change across (splat radius + cell) at this incidence before
+      // calling the point hidden. Far, grazing ground needs the wide cap.
+      const float tan_inc = std::min(
+          20.0f, std::sqrt(std::max(0.0f, 1 - cos_inc * cos_inc)) / std::max(cos_inc, 1e-3f));
+      const float slope_term = tan_inc * (pts.splat_px[k] + cell_px) * z / f_mean;
+      if (z > nearest + base_tol + slope_term) {
+        ++s.occluded;
+        continue;
+      }
     }
-    Candidate c;
+    Candidate& c = (*out)[next++];
+    c.flags = 0;
+    c.score = 0;
     c.point = scene.point_ids[i];
     c.image = image_index;
     if (zbuf.edge(cell)) {
@@ -87,14 +115,14 @@ void ColorizeImage(const Scene& scene, const Camera& camera, const Rigid3d& worl
     }
     float rgb[3];
     image.SampleRgb(pts.u[k], pts.v[k], rgb);
-    for (int ch = 0; ch < 3; ++ch) c.rgb[ch] = static_cast<uint8_t>(std::lround(rgb[ch]));
+    for (int ch = 0; ch < 3; ++ch) c.rgb[ch] = RoundToByte(rgb[ch]);
     c.u = pts.u[k];
     c.v = pts.v[k];
-    c.incidence_deg = std::acos(cos_inc) * static_cast<float>(180.0 / M_PI);
+    c.incidence_deg = FastAcos(cos_inc) * static_cast<float>(180.0 / M_PI);
     c.range_m = range;
     c.reprojection_px = reprojection_px;
-    out->push_back(c);
   }
+  out->resize(next);
   s.candidates = pts.size() - s.occluded;
   if (stats) *stats = s;
 }

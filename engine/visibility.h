@@ -9,6 +9,8 @@
 #include <cstdint>
 #include <vector>
 
+#include "engine/default_init_allocator.h"
+
 namespace limner {
 
 struct VisibilityOptions {
@@ -26,10 +28,17 @@ struct VisibilityOptions {
 
 // Projected points of one view, in structure-of-arrays form.
 struct ProjectedPoints {
-  std::vector<float> u, v, z;      // pixel and depth (camera z)
-  std::vector<float> splat_px;     // splat radius in pixels
-  std::vector<uint32_t> scene_index;
-  void clear() { u.clear(), v.clear(), z.clear(), splat_px.clear(), scene_index.clear(); }
+  template <typename T>
+  using Array = std::vector<T, DefaultInitAllocator<T>>;
+  Array<float> u, v, z;      // pixel and depth (camera z)
+  Array<float> splat_px;     // splat radius in pixels
+  Array<float> range;        // distance to the camera centre
+  Array<float> cos_incidence;  // |cos| of the angle between normal and ray
+  Array<uint32_t> scene_index;
+  void clear() {
+    u.clear(), v.clear(), z.clear(), splat_px.clear(), range.clear(), cos_incidence.clear();
+    scene_index.clear();
+  }
   size_t size() const { return u.size(); }
 };
 

@@ -17,16 +17,38 @@ struct AlignOptions {
   double search_rotation_deg = 6.0;
   double search_translation_m = 0.35;
   int threads = 1;  // the per-image job is single-threaded by default
+
+  // Guard: a refinement is accepted only with this many LiDAR edge points,
+  // this many image edge pixels, a better score than the start and a
+  // Hessian whose smallest/largest eigenvalue ratio (translation scaled by
+  // the median edge depth, so both blocks are in radians) exceeds this.
+  int min_edge_points = 200;
+  int min_image_edge_pixels = 500;
+  double min_condition = 1e-4;
+  // Match gates (full-resolution px) of the coarse-to-fine stages; the
+  // pyramid level of each stage is chosen so the gate spans >= ~8 level px.
+  double gate_coarse_px = 30.0, gate_mid_px = 10.0, gate_fine_px = 3.0;
+  int seeds = 3;                // coarse-search seeds refined at the coarsest level
+  int outer_iterations = 2;     // re-cull + re-solve rounds per stage (at most)
+  double inlier_gate_px = 5.0;  // reprojection_error_px counts distances within this
+  // Prior on the camera centre: a start-centre offset of search_translation_m
+  // costs as much as every edge point being this many px off (0 = none).
+  double translation_prior_px = 0.25;
   void Validate() const;
 };
 
 struct AlignResult {
-  Rigid3d world_from_camera;     // refined, or the start when rejected
-  std::string status = "coarse"; // "refined" when accepted
-  std::string reason;            // why it was rejected (empty when refined)
-  double reprojection_error_px = 0;  // robust RMS point-to-edge distance, full resolution
+  Rigid3d world_from_camera;                 // refined, or the start when rejected
+  std::string status = "coarse";             // "refined" when accepted
+  std::string reason;                        // why it was rejected (empty when refined)
+  double reprojection_error_px = 0;          // robust RMS point-to-edge distance, full resolution
   double score_before = 0, score_after = 0;  // alignment cost at start and end (lower is better)
   int edge_points = 0;
+  int depth_edge_points = 0, intensity_edge_points = 0;
+  int image_edge_pixels = 0;
+  double inlier_fraction = 0;  // edge points within inlier_gate_px at the end
+  double condition = 0;        // smallest / largest eigenvalue of the scaled Hessian
+  int seeds_tried = 0;
   double time_ms = 0;
   double time_edges_ms = 0, time_search_ms = 0, time_refine_ms = 0;
 };

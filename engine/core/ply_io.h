@@ -5,6 +5,7 @@
 #include <cstdint>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "engine/core/point_cloud.h"
 #include "engine/core/point_reader.h"
@@ -26,6 +27,10 @@ std::unique_ptr<PointReader> OpenPlyReader(const std::string& path);
 // source_index means row order, missing image_id means -1, missing score 0).
 // Colors of a type other than uchar are clamped to 0..255.
 ColoredCloud ReadColoredPly(const std::string& path);
+
+// One property of the `vertex` element as doubles, in row order (e.g. extra
+// columns of a ground-truth PLY). Throws naming the file when it is missing.
+std::vector<double> ReadPlyProperty(const std::string& path, const std::string& name);
 
 // binary_little_endian: double x,y,z; uchar red,green,blue; uint source_index;
 // int image_id; float score. Written to a temporary file then renamed, so a

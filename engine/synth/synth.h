@@ -10,19 +10,19 @@ namespace limner::synth {
 
 struct SynthOptions {
   uint64_t seed = 1;
-  uint64_t points = 1'200'000;     // accumulated map points (approximate, >= this)
-  int images = 40;                 // camera images along the path
-  double path_length_m = 60.0;     // 30-100 m
-  double max_rotation_error_deg = 3.0;   // coarse pose error bounds
+  uint64_t points = 1'200'000;          // accumulated map points (approximate, >= this)
+  int images = 40;                      // camera images along the path
+  double path_length_m = 60.0;          // 30-100 m
+  double max_rotation_error_deg = 3.0;  // coarse pose error bounds
   double max_translation_error_m = 0.15;
   int width = 1280;
   int height = 1024;
-  double exposure_spread = 0.10;   // per-image gain in [1-s, 1+s]
-  double noise_sigma = 2.0;        // image noise, 0-255 units
-  double range_noise_m = 0.01;     // LiDAR range noise (1 sigma)
+  double exposure_spread = 0.10;        // per-image gain in [1-s, 1+s]
+  double noise_sigma = 2.0;             // image noise, 0-255 units
+  double range_noise_m = 0.01;          // LiDAR range noise (1 sigma)
   bool ground_truth_visibility = true;  // per-point visible-image count in colors.ply
-  int threads = 0;                 // 0 = all cores
-  bool progress = true;            // progress lines on stderr
+  int threads = 0;                      // 0 = all cores
+  bool progress = true;                 // progress lines on stderr
 
   void Validate() const;  // throws limner::Error naming the bad option
 };

@@ -13,7 +13,7 @@ namespace {
 
 Candidate Make(uint32_t point, uint16_t image, uint8_t gray, float inc, float range, float reproj,
                uint8_t flags = 0) {
-  Candidate c;
+  Candidate c{};
   c.point = point;
   c.image = image;
   c.rgb[0] = c.rgb[1] = c.rgb[2] = gray;

@@ -83,10 +83,11 @@ TEST(Visibility, SparsePointsBehindAWallAreHidden) {
 
 TEST(Visibility, WithoutSplatsSparseBackgroundLeaksThrough) {
   // The reason splats exist: with zero splat size, gaps between the wall's
-  // points let background points through.
+  // points let background points through. (Spacings chosen so the two grids
+  // do not line up in angle.)
   Scene scene;
   AddPlane(&scene, 10.0f, 20.0f, 0.25f, 0);
-  AddPlane(&scene, 4.0f, 0.8f, 0.1f, 1000000);
+  AddPlane(&scene, 4.0f, 0.8f, 0.13f, 1000000);
   ImageColorizerOptions no_splat;
   no_splat.visibility.splat_scale = 0;
   EXPECT_LT(Colorize(scene, no_splat).stats.occluded, Colorize(scene).stats.occluded);

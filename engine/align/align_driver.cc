@@ -1,0 +1,177 @@
+#include "engine/align/align_driver.h"
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <iomanip>
+#include <map>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <random>
+
+#include "engine/align/image_edges.h"
+#include "engine/align/lidar_edges.h"
+#include "engine/core/bundle.h"
+#include "engine/core/check.h"
+#include "engine/core/point_reader.h"
+#include "engine/core/pose_io.h"
+#include "engine/scene.h"
+#include "engine/surface_geometry.h"
+
+namespace limner {
+namespace {
+
+double MedianDisplacement(const Scene& scene, const Camera& camera, const Rigid3d& a,
+                          const Rigid3d& b) {
+  const Rigid3d ca = a.Inverse(), cb = b.Inverse();
+  std::vector<double> d;
+  const size_t stride = std::max<size_t>(1, scene.size() / 20000);
+  for (size_t i = 0; i < scene.size(); i += stride) {
+    const Eigen::Vector3d p = scene.origin + scene.positions[i].cast<double>();
+    Eigen::Vector2d ua, ub;
+    if (!camera.Project(ca * p, &ua) || !camera.Project(cb * p, &ub)) continue;
+    if (!camera.InImage(ua) || !camera.InImage(ub)) continue;
+    d.push_back((ua - ub).norm());
+  }
+  if (d.empty()) return 0;
+  std::nth_element(d.begin(), d.begin() + d.size() / 2, d.end());
+  return d[d.size() / 2];
+}
+
+// Image edges (gray), LiDAR depth edges (red) and intensity edges (green)
+// projected at `pose`.
+void WriteOverlay(const std::string& path, const cv::Mat& img, const Scene& scene,
+                  const Camera& camera, const Rigid3d& world_from_camera) {
+  ImageEdgePyramid pyr;
+  pyr.Build(ImageView{img.data, img.cols, img.rows, img.step}, ImageEdgeOptions());
+  const DistanceLevel& l0 = pyr.level(0);
+  cv::Mat out(img.rows, img.cols, CV_8UC3);
+  cv::Mat gray;
+  cv::cvtColor(img, gray, cv::COLOR_BGR2GRAY);
+  for (int y = 0; y < img.rows; ++y)
+    for (int x = 0; x < img.cols; ++x) {
+      const uint8_t g = gray.at<uint8_t>(y, x) / 3;
+      const bool e = l0.dt[static_cast<size_t>(y) * l0.width + x] < 0.5f;
+      out.at<cv::Vec3b>(y, x) = e ? cv::Vec3b(255, 255, 255) : cv::Vec3b(g, g, g);
+    }
+  const Rigid3d cw = world_from_camera.Inverse();
+  const Eigen::Matrix3d R = cw.rotation.toRotationMatrix();
+  const Eigen::Vector3d t = cw * scene.origin;
+  LidarEdges edges;
+  ExtractLidarEdges(scene, camera, R, t, LidarEdgeOptions(), &edges);
+  for (size_t i = 0; i < edges.size(); ++i) {
+    const Eigen::Vector3d pc = R * edges.points[i].cast<double>() + t;
+    Eigen::Vector2d uv;
+    if (!camera.Project(pc, &uv) || !camera.InImage(uv)) continue;
+    const cv::Scalar color =
+        edges.kind[i] == kDepthEdge ? cv::Scalar(0, 0, 255) : cv::Scalar(0, 255, 0);
+    cv::circle(out, cv::Point(static_cast<int>(uv.x()), static_cast<int>(uv.y())), 2, color, -1);
+  }
+  cv::imwrite(path, out);
+}
+
+void WriteIntensity(const std::string& path, const cv::Mat& img, const Scene& scene,
+                    const Camera& camera, const Rigid3d& world_from_camera) {
+  if (scene.intensity.empty()) return;
+  std::vector<float> v = scene.intensity;
+  std::sort(v.begin(), v.end());
+  const float lo = v[v.size() / 50], hi = v[v.size() * 49 / 50];
+  cv::Mat out(img.rows, img.cols, CV_8UC3, cv::Scalar(0, 0, 0));
+  const Rigid3d cw = world_from_camera.Inverse();
+  for (size_t i = 0; i < scene.size(); ++i) {
+    Eigen::Vector2d uv;
+    if (!camera.Project(cw * (scene.origin + scene.positions[i].cast<double>()), &uv) ||
+        !camera.InImage(uv))
+      continue;
+    const int g = std::clamp(static_cast<int>(255 * (scene.intensity[i] - lo) / (hi - lo)), 0, 255);
+    cv::circle(out, cv::Point(static_cast<int>(uv.x()), static_cast<int>(uv.y())), 1,
+               cv::Scalar(g, g, 255 - g), -1);
+  }
+  cv::imwrite(path, out);
+}
+
+}  // namespace
+
+std::vector<AlignEvalRow> EvaluateAlignmentOnBundle(const std::string& dir,
+                                                    const AlignEvalOptions& options,
+                                                    std::ostream* log) {
+  namespace fs = std::filesystem;
+  const Bundle bundle = LoadBundle(dir);
+  std::map<std::string, Rigid3d> reference;
+  const fs::path ref_path = fs::path(dir) / "ground_truth" / "reference_poses.txt";
+  if (fs::exists(ref_path))
+    for (const NamedPose& p : ReadImagePoses(ref_path.string())) reference[p.name] = p.pose;
+
+  const PointCloud cloud = ReadMap(bundle.map_path);
+  NormalOptions no;
+  no.threads = 1;
+  const SurfaceGeometry geometry = EstimateSurfaceGeometry(cloud, no);
+  std::mt19937 rng(options.seed);
+  std::normal_distribution<double> N(0, 1);
+  auto random_unit = [&] {
+    Eigen::Vector3d v(N(rng), N(rng), N(rng));
+    return v.normalized();
+  };
+
+  std::vector<AlignEvalRow> rows;
+  for (const BundleImage& im : bundle.images) {
+    if (options.max_images > 0 && static_cast<int>(rows.size()) >= options.max_images) break;
+    const Camera& camera = bundle.cameras.at(im.camera);
+    AlignEvalRow row;
+    row.name = im.name;
+    Rigid3d start = im.world_from_camera_coarse;
+    auto ref = reference.find(im.name);
+    row.has_reference = ref != reference.end();
+    if (row.has_reference && options.perturb_rotation_deg > 0) {
+      start = PerturbCameraPose(ref->second,
+                                random_unit() * options.perturb_rotation_deg * M_PI / 180.0,
+                                random_unit() * options.perturb_translation_m);
+    }
+    Scene scene;
+    SceneOptions so;
+    so.frustum_margin_px = options.frustum_margin_px;
+    so.max_range_m = options.max_range_m;
+    ExtractScene(geometry, &cloud.intensity, 0, camera, start, so, &scene);
+    const cv::Mat img = cv::imread(im.path, cv::IMREAD_COLOR);
+    LIMNER_CHECK(!img.empty(), "cannot read " << im.path);
+    const ImageView view{img.data, img.cols, img.rows, img.step};
+    row.result = AlignImage(scene, camera, start, view, options.align);
+    if (row.has_reference) {
+      const Rigid3d& gt = ref->second;
+      row.rot_before_deg = RotationDistanceDeg(start.rotation, gt.rotation);
+      row.rot_after_deg = RotationDistanceDeg(row.result.world_from_camera.rotation, gt.rotation);
+      row.trans_before_m = (start.translation - gt.translation).norm();
+      row.trans_after_m = (row.result.world_from_camera.translation - gt.translation).norm();
+      row.disp_before_px = MedianDisplacement(scene, camera, start, gt);
+      row.disp_after_px = MedianDisplacement(scene, camera, row.result.world_from_camera, gt);
+    }
+    if (!options.debug_dir.empty()) {
+      fs::create_directories(options.debug_dir);
+      const std::string stem = (fs::path(options.debug_dir) / fs::path(im.name).stem()).string();
+      WriteOverlay(stem + "_start.png", img, scene, camera, start);
+      WriteOverlay(stem + "_after.png", img, scene, camera, row.result.world_from_camera);
+      if (row.has_reference)
+        WriteIntensity(stem + "_intensity.png", img, scene, camera, ref->second);
+      if (row.has_reference) WriteOverlay(stem + "_reference.png", img, scene, camera, ref->second);
+    }
+    if (log) {
+      const AlignResult& r = row.result;
+      *log << std::fixed << std::setprecision(3) << im.name << " " << r.status << " rot "
+           << row.rot_before_deg << " -> " << row.rot_after_deg << " deg, trans "
+           << row.trans_before_m << " -> " << row.trans_after_m << " m, disp " << row.disp_before_px
+           << " -> " << row.disp_after_px << " px | reproj " << r.reprojection_error_px << " score "
+           << r.score_before << " -> " << r.score_after << " edges " << r.edge_points << " (d "
+           << r.depth_edge_points << ", i " << r.intensity_edge_points << ") img_edges "
+           << r.image_edge_pixels << " inl " << r.inlier_fraction << " cond "
+           << std::setprecision(6) << r.condition << std::setprecision(1) << " | " << r.time_ms
+           << " ms (edges " << r.time_edges_ms << ", search " << r.time_search_ms << ", refine "
+           << r.time_refine_ms << ") scene " << scene.size()
+           << (r.reason.empty() ? "" : " | " + r.reason) << "\n";
+      log->flush();
+    }
+    rows.push_back(row);
+  }
+  return rows;
+}
+
+}  // namespace limner

@@ -1,0 +1,534 @@
+#include "engine/align/alignment.h"
+
+#include <ceres/ceres.h>
+#include <ceres/cubic_interpolation.h>
+#include <ceres/rotation.h>
+
+#include <Eigen/Eigenvalues>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <memory>
+#include <sstream>
+#include <vector>
+
+#include "engine/align/image_edges.h"
+#include "engine/align/lidar_edges.h"
+#include "engine/core/check.h"
+
+namespace limner {
+
+void AlignOptions::Validate() const {
+  LIMNER_CHECK(search_rotation_deg >= 0 && search_rotation_deg <= 30,
+               "search_rotation_deg must be in [0, 30], got " << search_rotation_deg);
+  LIMNER_CHECK(search_translation_m >= 0 && search_translation_m <= 5,
+               "search_translation_m must be in [0, 5], got " << search_translation_m);
+  LIMNER_CHECK(threads >= 1, "align threads must be >= 1");
+  LIMNER_CHECK(min_edge_points >= 6, "min_edge_points must be >= 6");
+  LIMNER_CHECK(min_image_edge_pixels >= 0, "min_image_edge_pixels must be >= 0");
+  LIMNER_CHECK(min_condition >= 0 && min_condition < 1, "min_condition must be in [0, 1)");
+  LIMNER_CHECK(gate_coarse_px >= gate_mid_px && gate_mid_px >= gate_fine_px && gate_fine_px > 0,
+               "match gates must shrink: coarse >= mid >= fine > 0");
+  LIMNER_CHECK(seeds >= 1 && seeds <= 32, "seeds must be in [1, 32]");
+  LIMNER_CHECK(outer_iterations >= 1 && outer_iterations <= 10, "outer_iterations in [1, 10]");
+  LIMNER_CHECK(inlier_gate_px > 0, "inlier_gate_px must be > 0");
+}
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double MsSince(Clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+}
+
+// camera_from_local: p_camera = R * p_local + t (p_local = Scene::positions).
+struct Pose {
+  Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
+  Eigen::Vector3d t = Eigen::Vector3d::Zero();
+};
+
+Eigen::Matrix3d ExpSO3(const Eigen::Vector3d& w) {
+  const double a = w.norm();
+  if (a < 1e-15) return Eigen::Matrix3d::Identity();
+  return Eigen::AngleAxisd(a, w / a).toRotationMatrix();
+}
+
+// Left perturbation in the camera frame: rotation about the camera centre,
+// then a shift of the camera frame.
+Pose Apply(const double* xi, const Pose& T) {
+  const Eigen::Matrix3d dR = ExpSO3(Eigen::Vector3d(xi[0], xi[1], xi[2]));
+  Pose out;
+  out.R = dR * T.R;
+  out.t = dR * T.t + Eigen::Vector3d(xi[3], xi[4], xi[5]);
+  return out;
+}
+
+Pose FromWorldFromCamera(const Rigid3d& world_from_camera, const Eigen::Vector3d& origin) {
+  const Rigid3d cw = world_from_camera.Inverse();
+  Pose p;
+  p.R = cw.rotation.toRotationMatrix();
+  p.t = cw * origin;
+  return p;
+}
+
+Rigid3d ToWorldFromCamera(const Pose& p, const Eigen::Vector3d& origin) {
+  Eigen::Matrix3d R = p.R;
+  const Eigen::Quaterniond q(R);
+  const Rigid3d cw(q, p.t - R * origin);
+  return cw.Inverse();
+}
+
+double RotationDeg(const Pose& a, const Pose& b) {
+  const Eigen::AngleAxisd aa(a.R * b.R.transpose());
+  return std::fabs(aa.angle()) * 180.0 / M_PI;
+}
+
+// Distance between camera centres (m).
+double CentreDistance(const Pose& a, const Pose& b) {
+  return ((-a.R.transpose() * a.t) - (-b.R.transpose() * b.t)).norm();
+}
+
+inline double Scalar(double x) { return x; }
+template <typename T, int N>
+inline double Scalar(const ceres::Jet<T, N>& j) {
+  return j.a;
+}
+
+using DtGrid = ceres::Grid2D<float, 1>;
+using DtInterpolator = ceres::BiCubicInterpolator<DtGrid>;
+
+struct LevelField {
+  explicit LevelField(const DistanceLevel& l)
+      : level(l), grid(l.dt.data(), 0, l.height, 0, l.width), interp(grid) {}
+  const DistanceLevel& level;
+  DtGrid grid;
+  DtInterpolator interp;
+
+  // Distance (full-res px) at a full-res position, clipped to `clip`.
+  double Distance(double u, double v, double clip) const {
+    const double s = level.scale;
+    const double c = (u + 0.5) / s - 0.5, r = (v + 0.5) / s - 0.5;
+    if (!(c >= 0 && r >= 0 && c <= level.width - 1 && r <= level.height - 1)) return clip;
+    double d;
+    interp.Evaluate(r, c, &d);
+    return std::min(clip, std::max(0.0, d * s));
+  }
+};
+
+// Point-to-edge distance of one LiDAR edge point, gated: beyond the gate the
+// residual is constant, so far points neither pull nor push.
+struct EdgeResidual {
+  EdgeResidual(const Camera* camera, const LevelField* field, const Eigen::Vector3d& p_camera,
+               double gate)
+      : camera(camera), field(field), p(p_camera), gate(gate) {}
+  const Camera* camera;
+  const LevelField* field;
+  Eigen::Vector3d p;
+  double gate;
+
+  template <typename T>
+  bool operator()(const T* xi, T* residual) const {
+    const T p0[3] = {T(p[0]), T(p[1]), T(p[2])};
+    T pc[3];
+    ceres::AngleAxisRotatePoint(xi, p0, pc);
+    pc[0] += xi[3];
+    pc[1] += xi[4];
+    pc[2] += xi[5];
+    T uv[2];
+    if (!camera->Project(pc, uv)) {
+      residual[0] = T(gate);
+      return true;
+    }
+    const double s = field->level.scale;
+    const T col = (uv[0] + 0.5) / s - 0.5;
+    const T row = (uv[1] + 0.5) / s - 0.5;
+    if (!(Scalar(col) >= 0 && Scalar(row) >= 0 && Scalar(col) <= field->level.width - 1 &&
+          Scalar(row) <= field->level.height - 1)) {
+      residual[0] = T(gate);
+      return true;
+    }
+    T d;
+    field->interp.Evaluate(row, col, &d);
+    d = d * s;
+    if (Scalar(d) >= gate) {
+      residual[0] = T(gate);
+    } else if (Scalar(d) < 0) {
+      residual[0] = T(0) * d;  // bicubic undershoot at an edge pixel
+    } else {
+      residual[0] = d;
+    }
+    return true;
+  }
+};
+
+struct EdgeSet {
+  std::vector<Eigen::Vector3d> local;  // scene-local positions
+  int depth = 0, intensity = 0;
+  size_t size() const { return local.size(); }
+};
+
+EdgeSet Extract(const Scene& scene, const Camera& camera, const Pose& T,
+                const LidarEdgeOptions& o) {
+  LidarEdges e;
+  ExtractLidarEdges(scene, camera, T.R, T.t, o, &e);
+  EdgeSet s;
+  s.local.reserve(e.size());
+  for (const auto& p : e.points) s.local.push_back(p.cast<double>());
+  s.depth = e.depth_edges;
+  s.intensity = e.intensity_edges;
+  return s;
+}
+
+struct ChamferStats {
+  double mean_clipped = 0;  // mean of min(d, clip)
+  double rms_clipped = 0;   // sqrt(mean(min(d, clip)^2))
+  double inlier_rms = 0;    // RMS over d < inlier gate
+  double inlier_fraction = 0;
+};
+
+ChamferStats Chamfer(const EdgeSet& edges, const Pose& T, const Camera& camera,
+                     const LevelField& field, double clip, double inlier_gate) {
+  ChamferStats s;
+  if (edges.size() == 0) return s;
+  double sum = 0, sum2 = 0, in2 = 0;
+  int inliers = 0;
+  for (const auto& p : edges.local) {
+    const Eigen::Vector3d pc = T.R * p + T.t;
+    Eigen::Vector2d uv;
+    double d = clip;
+    if (camera.Project(pc, &uv)) d = field.Distance(uv.x(), uv.y(), clip);
+    sum += d;
+    sum2 += d * d;
+    if (d < inlier_gate) {
+      in2 += d * d;
+      ++inliers;
+    }
+  }
+  const double n = static_cast<double>(edges.size());
+  s.mean_clipped = sum / n;
+  s.rms_clipped = std::sqrt(sum2 / n);
+  s.inlier_rms = inliers > 0 ? std::sqrt(in2 / inliers) : clip;
+  s.inlier_fraction = inliers / n;
+  return s;
+}
+
+struct RefineOut {
+  Pose pose;
+  double final_cost = 0;
+  Eigen::Matrix<double, 6, 6> H = Eigen::Matrix<double, 6, 6>::Zero();
+  int active = 0;  // residuals inside the gate at the end
+};
+
+// Keeps the camera centre near the start's: a single image constrains the
+// position weakly (along the optical axis above all), so without it the
+// translation drifts into clutter. r = w * (c(xi) - c_start), where
+// c(xi) = c0 - R0^T Exp(-w) v for the left perturbation of Apply().
+struct CentrePrior {
+  CentrePrior(const Pose& T0, const Eigen::Vector3d& c_start, double weight)
+      : Rt(T0.R.transpose()), offset(-T0.R.transpose() * T0.t - c_start), w(weight) {}
+  Eigen::Matrix3d Rt;
+  Eigen::Vector3d offset;
+  double w;
+  template <typename T>
+  bool operator()(const T* xi, T* r) const {
+    const T neg[3] = {-xi[0], -xi[1], -xi[2]};
+    const T v[3] = {xi[3], xi[4], xi[5]};
+    T ev[3];
+    ceres::AngleAxisRotatePoint(neg, v, ev);
+    for (int k = 0; k < 3; ++k)
+      r[k] =
+          T(w) * (T(offset[k]) - (T(Rt(k, 0)) * ev[0] + T(Rt(k, 1)) * ev[1] + T(Rt(k, 2)) * ev[2]));
+    return true;
+  }
+};
+
+struct RefineSetup {
+  bool rotation_only = false;
+  bool want_hessian = false;
+  int max_iterations = 25;
+  Eigen::Vector3d c_start = Eigen::Vector3d::Zero();
+};
+
+RefineOut Refine(const EdgeSet& edges, const Pose& T0, const Camera& camera,
+                 const LevelField& field, double gate, const AlignOptions& options,
+                 const RefineSetup& setup) {
+  const bool want_hessian = setup.want_hessian;
+  double xi[6] = {0, 0, 0, 0, 0, 0};
+  ceres::Problem::Options po;
+  po.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+  ceres::Problem problem(po);
+  ceres::HuberLoss loss(std::max(0.5, gate / 3.0));
+  for (const auto& p : edges.local) {
+    const Eigen::Vector3d pc = T0.R * p + T0.t;
+    problem.AddResidualBlock(new ceres::AutoDiffCostFunction<EdgeResidual, 1, 6>(
+                                 new EdgeResidual(&camera, &field, pc, gate)),
+                             &loss, xi);
+  }
+  if (setup.rotation_only) {
+    problem.SetManifold(xi, new ceres::SubsetManifold(6, {3, 4, 5}));
+  } else if (options.translation_prior_px > 0) {
+    const double sigma = std::max(0.02, options.search_translation_m);
+    const double w =
+        options.translation_prior_px * std::sqrt(static_cast<double>(edges.size())) / sigma;
+    problem.AddResidualBlock(
+        new ceres::AutoDiffCostFunction<CentrePrior, 3, 6>(new CentrePrior(T0, setup.c_start, w)),
+        nullptr, xi);
+  }
+  ceres::Solver::Options so;
+  so.linear_solver_type = ceres::DENSE_QR;
+  so.max_num_iterations = setup.max_iterations;
+  so.num_threads = options.threads;
+  so.logging_type = ceres::SILENT;
+  so.minimizer_progress_to_stdout = false;
+  so.function_tolerance = 1e-6;
+  so.parameter_tolerance = 1e-7;
+  ceres::Solver::Summary summary;
+  ceres::Solve(so, &problem, &summary);
+  RefineOut out;
+  out.pose = Apply(xi, T0);
+  out.final_cost = summary.final_cost;
+  if (want_hessian) {
+    ceres::CRSMatrix J;
+    double cost = 0;
+    std::vector<double> residuals;
+    problem.Evaluate(ceres::Problem::EvaluateOptions(), &cost, &residuals, nullptr, &J);
+    Eigen::Matrix<double, 6, 6> H = Eigen::Matrix<double, 6, 6>::Zero();
+    for (int r = 0; r < std::min<int>(J.num_rows, static_cast<int>(edges.size())); ++r) {
+      Eigen::Matrix<double, 6, 1> row = Eigen::Matrix<double, 6, 1>::Zero();
+      bool nonzero = false;
+      for (int k = J.rows[r]; k < J.rows[r + 1]; ++k) {
+        row[J.cols[k]] = J.values[k];
+        nonzero |= J.values[k] != 0;
+      }
+      out.active += nonzero;
+      H += row * row.transpose();
+    }
+    out.H = H;
+  }
+  return out;
+}
+
+struct Seed {
+  double score;
+  Eigen::Vector3d rotvec;
+};
+
+// Mean clipped distance of the points (camera frame at the start) rotated
+// about the camera centre by rotvec.
+double RotationScore(const std::vector<Eigen::Vector3f>& pc, const Eigen::Vector3d& rotvec,
+                     const Camera& camera, const DistanceLevel& level, float clip) {
+  const Eigen::Matrix3f R = ExpSO3(rotvec).cast<float>();
+  double sum = 0;
+  for (const auto& p : pc) {
+    const Eigen::Vector3f q = R * p;
+    float uv[2];
+    float d = clip;
+    if (camera.Project(q.data(), uv)) d = std::min(clip, level.DistanceFull(uv[0], uv[1], clip));
+    sum += d;
+  }
+  return sum / std::max<size_t>(1, pc.size());
+}
+
+std::vector<Seed> CoarseSearch(const EdgeSet& edges, const Pose& T0, const Camera& camera,
+                               const DistanceLevel& level, double clip_px,
+                               const AlignOptions& options) {
+  // Subsample the points evenly.
+  std::vector<Eigen::Vector3f> pc;
+  const size_t max_pts = 800;
+  const double stride = std::max(1.0, static_cast<double>(edges.size()) / max_pts);
+  for (double k = 0; k < edges.size(); k += stride) {
+    pc.push_back((T0.R * edges.local[static_cast<size_t>(k)] + T0.t).cast<float>());
+  }
+  const double f = 0.5 * (camera.fx + camera.fy);
+  const double range = options.search_rotation_deg * M_PI / 180.0;
+  // Grid step ~ the clip radius in the image, so the basin of each cell
+  // overlaps its neighbours'.
+  double step = std::max(0.8 * clip_px / f, 0.25 * M_PI / 180.0);
+  const int n = range > 0 ? static_cast<int>(std::ceil(range / step)) : 0;
+  if (n > 0) step = range / n;
+  std::vector<Seed> all;
+  all.reserve((2 * n + 1) * (2 * n + 1) * (2 * n + 1));
+  for (int i = -n; i <= n; ++i)
+    for (int j = -n; j <= n; ++j)
+      for (int k = -n; k <= n; ++k) {
+        const Eigen::Vector3d w(i * step, j * step, k * step);
+        all.push_back({RotationScore(pc, w, camera, level, clip_px), w});
+      }
+  std::sort(all.begin(), all.end(), [](const Seed& a, const Seed& b) { return a.score < b.score; });
+  std::vector<Seed> seeds;
+  for (const Seed& s : all) {
+    bool far = true;
+    for (const Seed& t : seeds) far &= (s.rotvec - t.rotvec).lpNorm<Eigen::Infinity>() > 1.5 * step;
+    if (far) seeds.push_back(s);
+    if (static_cast<int>(seeds.size()) >= options.seeds) break;
+  }
+  // Local refinement of each seed on a finer grid.
+  for (Seed& s : seeds) {
+    const double h = step / 4;
+    Seed best = s;
+    for (int i = -2; i <= 2; ++i)
+      for (int j = -2; j <= 2; ++j)
+        for (int k = -2; k <= 2; ++k) {
+          const Eigen::Vector3d w = s.rotvec + Eigen::Vector3d(i * h, j * h, k * h);
+          const double sc = RotationScore(pc, w, camera, level, clip_px);
+          if (sc < best.score) best = {sc, w};
+        }
+    s = best;
+  }
+  return seeds;
+}
+
+int StageLevel(double gate_px, int levels) {
+  // Coarsest level at which the gate still spans >= ~7 level pixels.
+  int l = 0;
+  while (l + 1 < levels && gate_px / (1 << (l + 1)) >= 7.0) ++l;
+  return l;
+}
+
+}  // namespace
+
+AlignResult AlignImage(const Scene& scene, const Camera& camera,
+                       const Rigid3d& coarse_world_from_camera, const ImageView& image,
+                       const AlignOptions& options) {
+  options.Validate();
+  LIMNER_CHECK(image.width == camera.width && image.height == camera.height,
+               "image is " << image.width << "x" << image.height << " but camera '" << camera.name
+                           << "' is " << camera.width << "x" << camera.height);
+  const auto t_start = Clock::now();
+  AlignResult result;
+  result.world_from_camera = coarse_world_from_camera;
+
+  // Image edges and distance fields.
+  ImageEdgeOptions eo;
+  eo.levels = 3;
+  ImageEdgePyramid pyramid;
+  pyramid.Build(image, eo);
+  std::vector<std::unique_ptr<LevelField>> fields;
+  for (int l = 0; l < pyramid.num_levels(); ++l)
+    fields.push_back(std::make_unique<LevelField>(pyramid.level(l)));
+  const LevelField& full = *fields[0];
+  result.image_edge_pixels = pyramid.level(0).edge_pixels;
+
+  LidarEdgeOptions lo;
+  const Pose start = FromWorldFromCamera(coarse_world_from_camera, scene.origin);
+  const EdgeSet e0 = Extract(scene, camera, start, lo);
+  result.edge_points = static_cast<int>(e0.size());
+  result.depth_edge_points = e0.depth;
+  result.intensity_edge_points = e0.intensity;
+  result.time_edges_ms = MsSince(t_start);
+
+  const double kScoreClip = 10.0;
+  const ChamferStats before = Chamfer(e0, start, camera, full, kScoreClip, options.inlier_gate_px);
+  result.score_before = before.mean_clipped;
+  const double start_error =
+      std::max(10.0, Chamfer(e0, start, camera, full, 30.0, options.inlier_gate_px).rms_clipped);
+  auto reject = [&](const std::string& why) {
+    result.status = "coarse";
+    result.reason = why;
+    result.world_from_camera = coarse_world_from_camera;
+    result.reprojection_error_px = start_error;
+    result.time_ms = MsSince(t_start);
+    return result;
+  };
+  if (result.image_edge_pixels < options.min_image_edge_pixels)
+    return reject("too few image edges: " + std::to_string(result.image_edge_pixels));
+  if (result.edge_points < options.min_edge_points)
+    return reject("too few edges: " + std::to_string(result.edge_points));
+
+  // Coarse search over rotation at the coarsest level, then each seed is
+  // refined there and the best one goes on.
+  const auto t_search = Clock::now();
+  const int levels = pyramid.num_levels();
+  const int coarse_level = StageLevel(options.gate_coarse_px, levels);
+  std::vector<Seed> seeds = CoarseSearch(e0, start, camera, pyramid.level(coarse_level),
+                                         1.5 * options.gate_coarse_px, options);
+  result.seeds_tried = static_cast<int>(seeds.size());
+  result.time_search_ms = MsSince(t_search);
+
+  const auto t_refine = Clock::now();
+  Pose best = start;
+  double best_cost = std::numeric_limits<double>::infinity();
+  for (const Seed& s : seeds) {
+    const double xi[6] = {s.rotvec[0], s.rotvec[1], s.rotvec[2], 0, 0, 0};
+    const Pose seeded = Apply(xi, start);
+    RefineSetup rs;
+    rs.rotation_only = true;
+    const RefineOut r =
+        Refine(e0, seeded, camera, *fields[coarse_level], options.gate_coarse_px, options, rs);
+    if (r.final_cost < best_cost) best_cost = r.final_cost, best = r.pose;
+  }
+
+  // Coarse to fine with shrinking gates, re-culling at every round.
+  const double gates[3] = {options.gate_coarse_px, options.gate_mid_px, options.gate_fine_px};
+  Pose T = best;
+  const Eigen::Vector3d c_start = -start.R.transpose() * start.t;
+  RefineOut last;
+  EdgeSet edges;
+  for (int stage = 0; stage < 3; ++stage) {
+    const int level = StageLevel(gates[stage], levels);
+    for (int it = 0; it < options.outer_iterations; ++it) {
+      edges = Extract(scene, camera, T, lo);
+      if (static_cast<int>(edges.size()) < options.min_edge_points) break;
+      RefineSetup rs;
+      rs.rotation_only = stage == 0;
+      rs.want_hessian = stage == 2;
+      rs.c_start = c_start;
+      last = Refine(edges, T, camera, *fields[level], gates[stage], options, rs);
+      const double drot = RotationDeg(last.pose, T), dpos = CentreDistance(last.pose, T);
+      T = last.pose;
+      if (drot < 0.005 && dpos < 0.001) break;
+    }
+  }
+  result.time_refine_ms = MsSince(t_refine);
+
+  const EdgeSet e_final = Extract(scene, camera, T, lo);
+  const ChamferStats after = Chamfer(e_final, T, camera, full, kScoreClip, options.inlier_gate_px);
+  result.score_after = after.mean_clipped;
+  result.inlier_fraction = after.inlier_fraction;
+
+  // Conditioning of the final problem, translation in radian equivalents.
+  std::vector<double> depths;
+  for (const auto& p : e_final.local) depths.push_back((T.R * p + T.t).z());
+  double z_med = 10.0;
+  if (!depths.empty()) {
+    std::nth_element(depths.begin(), depths.begin() + depths.size() / 2, depths.end());
+    z_med = std::max(1.0, depths[depths.size() / 2]);
+  }
+  Eigen::Matrix<double, 6, 6> D = Eigen::Matrix<double, 6, 6>::Identity();
+  D.diagonal().tail<3>().setConstant(z_med);
+  const Eigen::Matrix<double, 6, 6> Hs = D * last.H * D;
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, 6, 6>> eig(Hs);
+  const double lmax = eig.eigenvalues()[5], lmin = eig.eigenvalues()[0];
+  result.condition = lmax > 0 ? std::max(0.0, lmin) / lmax : 0.0;
+
+  if (static_cast<int>(e_final.size()) < options.min_edge_points)
+    return reject("too few edges at the refined pose: " + std::to_string(e_final.size()));
+  if (!(result.score_after <= result.score_before * (1 + 1e-3) + 1e-6)) {
+    std::ostringstream s;
+    s << "cost did not improve: " << result.score_before << " -> " << result.score_after;
+    return reject(s.str());
+  }
+  if (!(result.condition >= options.min_condition)) {
+    std::ostringstream s;
+    const auto v = eig.eigenvectors().col(0);
+    s << "ill-conditioned: eigenvalue ratio " << result.condition << ", weakest direction [rot "
+      << v[0] << " " << v[1] << " " << v[2] << ", trans " << v[3] << " " << v[4] << " " << v[5]
+      << "]";
+    return reject(s.str());
+  }
+  const double moved_deg = RotationDeg(T, start), moved_m = CentreDistance(T, start);
+  if (moved_deg > 1.5 * options.search_rotation_deg + 0.5 ||
+      moved_m > 1.5 * options.search_translation_m + 0.05) {
+    std::ostringstream s;
+    s << "left the search region: " << moved_deg << " deg, " << moved_m << " m";
+    return reject(s.str());
+  }
+  result.status = "refined";
+  result.reason.clear();
+  result.world_from_camera = ToWorldFromCamera(T, scene.origin);
+  result.reprojection_error_px = after.inlier_rms;
+  result.time_ms = MsSince(t_start);
+  return result;
+}
+
+}  // namespace limner

@@ -1,0 +1,111 @@
+// Target-free alignment of one 1280x1024 image against a 500 k-point scene
+// on one core (issue "Target-free 3D-2D estimation": <= 1 s per image).
+// Stage times are reported as counters.
+//
+// Development driver: `align_benchmark --bundle DIR [--perturb DEG M]
+// [--max-images N]` runs AlignImage on every image of a session bundle and
+// prints per-image errors against DIR/ground_truth/reference_poses.txt.
+#include <benchmark/benchmark.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdlib>
+#include <cstring>
+#include <iostream>
+#include <string>
+#include <vector>
+
+#include "engine/align/align_driver.h"
+#include "engine/align/alignment.h"
+#include "engine/align/synthetic_scene.h"
+
+namespace limner {
+namespace {
+
+const SyntheticAlignScene& Fixture() {
+  static const SyntheticAlignScene* s = [] {
+    SyntheticAlignOptions o;
+    o.width = 1280, o.height = 1024, o.focal = 1000, o.points = 500000;
+    return new SyntheticAlignScene(MakeSyntheticAlignScene(o));
+  }();
+  return *s;
+}
+
+void BM_AlignImage(benchmark::State& state) {
+  const SyntheticAlignScene& s = Fixture();
+  const Rigid3d start = PerturbCameraPose(
+      s.world_from_camera, Eigen::Vector3d(1.0, -0.8, 0.9).normalized() * (3.0 * M_PI / 180),
+      Eigen::Vector3d(0.08, -0.06, 0.1));
+  AlignResult r;
+  double edges = 0, search = 0, refine = 0;
+  for (auto _ : state) {
+    r = AlignImage(s.scene, s.camera, start, s.view(), AlignOptions());
+    edges += r.time_edges_ms, search += r.time_search_ms, refine += r.time_refine_ms;
+  }
+  const double n = static_cast<double>(state.iterations());
+  state.counters["scene_points"] = static_cast<double>(s.scene.size());
+  state.counters["edges_ms"] = edges / n;
+  state.counters["search_ms"] = search / n;
+  state.counters["refine_ms"] = refine / n;
+  state.counters["edge_points"] = r.edge_points;
+  state.counters["refined"] = r.status == "refined";
+  state.counters["rot_err_deg"] =
+      RotationDistanceDeg(r.world_from_camera.rotation, s.world_from_camera.rotation);
+  state.counters["trans_err_m"] =
+      (r.world_from_camera.translation - s.world_from_camera.translation).norm();
+  state.counters["reproj_px"] = r.reprojection_error_px;
+}
+BENCHMARK(BM_AlignImage)->Unit(benchmark::kMillisecond)->Iterations(3);
+
+int RunBundle(int argc, char** argv) {
+  AlignEvalOptions o;
+  std::string dir;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--bundle" && i + 1 < argc) {
+      dir = argv[++i];
+    } else if (a == "--perturb" && i + 2 < argc) {
+      o.perturb_rotation_deg = std::atof(argv[++i]);
+      o.perturb_translation_m = std::atof(argv[++i]);
+    } else if (a == "--max-images" && i + 1 < argc) {
+      o.max_images = std::atoi(argv[++i]);
+    } else if (a == "--debug" && i + 1 < argc) {
+      o.debug_dir = argv[++i];
+    } else if (a == "--seed" && i + 1 < argc) {
+      o.seed = static_cast<unsigned>(std::atoi(argv[++i]));
+    } else {
+      std::cerr << "unknown argument " << a << "\n";
+      return 2;
+    }
+  }
+  const std::vector<AlignEvalRow> rows = EvaluateAlignmentOnBundle(dir, o, &std::cout);
+  std::vector<double> rot, trans, disp, ms;
+  int refined = 0, good = 0;
+  for (const AlignEvalRow& r : rows) {
+    refined += r.result.status == "refined";
+    good += r.result.status == "refined" && r.rot_after_deg <= 0.3;
+    rot.push_back(r.rot_after_deg), trans.push_back(r.trans_after_m);
+    disp.push_back(r.disp_after_px), ms.push_back(r.result.time_ms);
+  }
+  auto median = [](std::vector<double> v) {
+    if (v.empty()) return 0.0;
+    std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+    return v[v.size() / 2];
+  };
+  std::cout << "images " << rows.size() << " refined " << refined << " refined<=0.3deg " << good
+            << " median rot " << median(rot) << " deg, trans " << median(trans) << " m, disp "
+            << median(disp) << " px, time " << median(ms) << " ms\n";
+  return 0;
+}
+
+}  // namespace
+}  // namespace limner
+
+int main(int argc, char** argv) {
+  for (int i = 1; i < argc; ++i)
+    if (std::strcmp(argv[i], "--bundle") == 0) return limner::RunBundle(argc, argv);
+  benchmark::Initialize(&argc, argv);
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}
