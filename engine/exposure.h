@@ -13,8 +13,7 @@ namespace limner {
 
 struct ExposureOptions {
   bool enabled = true;
-  int iterations = 10;
-  int min_shared_points = 200;  // fewer overlaps: the image keeps gain 1
+  int min_shared_points = 200;  // fewer shared observations: the image keeps gain 1
   void Validate() const;
 };
 

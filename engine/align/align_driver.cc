@@ -162,10 +162,10 @@ std::vector<AlignEvalRow> EvaluateAlignmentOnBundle(const std::string& dir,
            << " -> " << row.disp_after_px << " px | reproj " << r.reprojection_error_px << " score "
            << r.score_before << " -> " << r.score_after << " edges " << r.edge_points << " (d "
            << r.depth_edge_points << ", i " << r.intensity_edge_points << ") img_edges "
-           << r.image_edge_pixels << " inl " << r.inlier_fraction << " cond "
+           << r.image_edge_pixels << " inl " << r.inlier_fraction << " nid " << r.nid_before << " -> " << r.nid_after << " cond "
            << std::setprecision(6) << r.condition << std::setprecision(1) << " | " << r.time_ms
            << " ms (edges " << r.time_edges_ms << ", search " << r.time_search_ms << ", refine "
-           << r.time_refine_ms << ") scene " << scene.size()
+           << r.time_refine_ms << ", nid " << r.time_nid_ms << "/" << r.nid_evaluations << ") scene " << scene.size()
            << (r.reason.empty() ? "" : " | " + r.reason) << "\n";
       log->flush();
     }

@@ -14,6 +14,7 @@
 
 #include "engine/align/image_edges.h"
 #include "engine/align/lidar_edges.h"
+#include "engine/align/nid.h"
 #include "engine/core/check.h"
 
 namespace limner {
@@ -378,6 +379,110 @@ std::vector<Seed> CoarseSearch(const EdgeSet& edges, const Pose& T0, const Camer
   return seeds;
 }
 
+
+// NID of the scene seen from T on one level, with samples collected at T.
+struct NidContext {
+  const Scene* scene;
+  const Camera* camera;
+  const NidImagePyramid* pyramid;
+  NidSampleOptions sample_options;
+  int evaluations = 0;
+};
+
+double NidAt(NidContext* ctx, const NidSamples& s, const Pose& T, int level) {
+  ++ctx->evaluations;
+  return EvaluateNid(s, *ctx->camera, T.R.cast<float>(), T.t.cast<float>(),
+                     ctx->pyramid->level(level))
+      .nid;
+}
+
+NidSamples Collect(NidContext* ctx, const Pose& T, size_t max_points) {
+  NidSampleOptions o = ctx->sample_options;
+  o.max_points = max_points;
+  NidSamples s;
+  CollectNidSamples(*ctx->scene, *ctx->camera, T.R, T.t, o, &s);
+  return s;
+}
+
+double MedianDepth(const NidSamples& s, const Pose& T) {
+  std::vector<double> z;
+  for (size_t k = 0; k < s.size(); k += 7) z.push_back((T.R * s.local[k].cast<double>() + T.t).z());
+  if (z.empty()) return 10.0;
+  std::nth_element(z.begin(), z.begin() + z.size() / 2, z.end());
+  return z[z.size() / 2];
+}
+
+struct NidSearchSetup {
+  int level = 0;
+  double step = 0.5, min_step = 0.02;  // in degrees (translation: unit_m per degree)
+  double unit_m = 0.1;
+  bool translation = true;
+  int max_evaluations = 300;
+  const Pose* start = nullptr;  // bounds are measured from it
+  double max_rot_deg = 10, max_centre_m = 0.5;
+};
+
+// Hooke-Jeeves pattern search of the NID over the left perturbation of T0
+// (rotation in degrees, translation in unit_m per degree).
+Pose NidSearch(NidContext* ctx, const NidSamples& s, const Pose& T0, const NidSearchSetup& st,
+               double* best_nid) {
+  const int dims = st.translation ? 6 : 3;
+  auto pose_of = [&](const Eigen::Matrix<double, 6, 1>& x) {
+    double xi[6];
+    for (int k = 0; k < 3; ++k) xi[k] = x[k] * M_PI / 180.0;
+    for (int k = 3; k < 6; ++k) xi[k] = x[k] * st.unit_m;
+    return Apply(xi, T0);
+  };
+  auto eval = [&](const Eigen::Matrix<double, 6, 1>& x) {
+    const Pose T = pose_of(x);
+    if (st.start && (RotationDeg(T, *st.start) > st.max_rot_deg ||
+                     CentreDistance(T, *st.start) > st.max_centre_m))
+      return std::numeric_limits<double>::infinity();
+    return NidAt(ctx, s, T, st.level);
+  };
+  Eigen::Matrix<double, 6, 1> base = Eigen::Matrix<double, 6, 1>::Zero();
+  double f_base = eval(base);
+  double step = st.step;
+  const int e0 = ctx->evaluations;
+  auto explore = [&](Eigen::Matrix<double, 6, 1> x, double fx, double* f_out) {
+    for (int d = 0; d < dims; ++d) {
+      for (int sign : {1, -1}) {
+        Eigen::Matrix<double, 6, 1> y = x;
+        y[d] += sign * step;
+        const double fy = eval(y);
+        if (fy < fx) {
+          x = y, fx = fy;
+          break;
+        }
+      }
+    }
+    *f_out = fx;
+    return x;
+  };
+  while (step >= st.min_step && ctx->evaluations - e0 < st.max_evaluations) {
+    double f_new;
+    Eigen::Matrix<double, 6, 1> x = explore(base, f_base, &f_new);
+    if (f_new < f_base) {
+      // Pattern moves while they keep paying.
+      while (ctx->evaluations - e0 < st.max_evaluations) {
+        const Eigen::Matrix<double, 6, 1> dir = x - base;
+        base = x, f_base = f_new;
+        double f_pat;
+        const Eigen::Matrix<double, 6, 1> y = explore(base + dir, eval(base + dir), &f_pat);
+        if (f_pat < f_base) {
+          x = y, f_new = f_pat;
+        } else {
+          break;
+        }
+      }
+    } else {
+      step *= 0.5;
+    }
+  }
+  *best_nid = f_base;
+  return pose_of(base);
+}
+
 int StageLevel(double gate_px, int levels) {
   // Coarsest level at which the gate still spans >= ~7 level pixels.
   int l = 0;
@@ -417,6 +522,20 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
   result.intensity_edge_points = e0.intensity;
   result.time_edges_ms = MsSince(t_start);
 
+  // Photometric score of LiDAR intensity against image gray.
+  const auto t_nid0 = Clock::now();
+  NidImagePyramid nid_pyr;
+  nid_pyr.Build(image, 3);
+  NidContext ctx{&scene, &camera, &nid_pyr, NidSampleOptions()};
+  const NidSamples s0 = Collect(&ctx, start, options.nid_samples);
+  const bool use_nid = static_cast<int>(s0.size()) >= options.min_nid_samples;
+  if (use_nid) result.nid_before = result.nid_after = NidAt(&ctx, s0, start, 0);
+  result.nid_samples = static_cast<int>(s0.size());
+  // Translation steps of the photometric search move a point at the median
+  // depth as far as one degree of rotation does.
+  const double unit_m = std::clamp(MedianDepth(s0, start) * M_PI / 180.0, 0.02, 0.2);
+  result.time_nid_ms = MsSince(t_nid0);
+
   const double kScoreClip = 10.0;
   const ChamferStats before = Chamfer(e0, start, camera, full, kScoreClip, options.inlier_gate_px);
   result.score_before = before.mean_clipped;
@@ -448,6 +567,7 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
   const auto t_refine = Clock::now();
   Pose best = start;
   double best_cost = std::numeric_limits<double>::infinity();
+  std::vector<Pose> candidates;
   for (const Seed& s : seeds) {
     const double xi[6] = {s.rotvec[0], s.rotvec[1], s.rotvec[2], 0, 0, 0};
     const Pose seeded = Apply(xi, start);
@@ -455,8 +575,32 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
     rs.rotation_only = true;
     const RefineOut r =
         Refine(e0, seeded, camera, *fields[coarse_level], options.gate_coarse_px, options, rs);
+    candidates.push_back(r.pose);
     if (r.final_cost < best_cost) best_cost = r.final_cost, best = r.pose;
   }
+  // With intensity, the photometric score picks among the seeds (and the
+  // start) and moves the best one on a blurred level, rotation and translation.
+  const auto t_nid_coarse = Clock::now();
+  if (use_nid) {
+    const int lc = std::min(2, nid_pyr.num_levels() - 1);
+    const NidSamples sc = Collect(&ctx, start, options.nid_coarse_samples);
+    double best_nid = NidAt(&ctx, sc, start, lc);
+    best = start;
+    for (const Pose& c : candidates) {
+      const double v = NidAt(&ctx, sc, c, lc);
+      if (v < best_nid) best_nid = v, best = c;
+    }
+    NidSearchSetup st;
+    st.level = lc;
+    st.step = 1.0, st.min_step = 0.2;
+    st.unit_m = unit_m;
+    st.start = &start;
+    st.max_rot_deg = 1.5 * options.search_rotation_deg + 0.5;
+    st.max_centre_m = 1.5 * options.search_translation_m + 0.05;
+    st.max_evaluations = 250;
+    best = NidSearch(&ctx, sc, best, st, &best_nid);
+  }
+  result.time_nid_ms += MsSince(t_nid_coarse);
 
   // Coarse to fine with shrinking gates, re-culling at every round.
   const double gates[3] = {options.gate_coarse_px, options.gate_mid_px, options.gate_fine_px};
@@ -479,7 +623,32 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
       if (drot < 0.005 && dpos < 0.001) break;
     }
   }
-  result.time_refine_ms = MsSince(t_refine);
+  // Photometric polish: from the better of the edge result and the coarse
+  // pose, on the half and then the full resolution level.
+  const auto t_nid_fine = Clock::now();
+  if (use_nid) {
+    const Pose T_edge = T;
+    NidSamples sf = Collect(&ctx, T_edge, options.nid_coarse_samples);
+    const int l1 = std::min(1, nid_pyr.num_levels() - 1);
+    double v;
+    if (NidAt(&ctx, sf, best, l1) < NidAt(&ctx, sf, T_edge, l1)) T = best;
+    NidSearchSetup st;
+    st.unit_m = unit_m;
+    st.start = &start;
+    st.max_rot_deg = 1.5 * options.search_rotation_deg + 0.5;
+    st.max_centre_m = 1.5 * options.search_translation_m + 0.05;
+    st.level = l1;
+    st.step = 0.25, st.min_step = 0.04;
+    st.max_evaluations = 250;
+    T = NidSearch(&ctx, sf, T, st, &v);
+    sf = Collect(&ctx, T, options.nid_samples);
+    st.level = 0;
+    st.step = 0.04, st.min_step = 0.004;
+    T = NidSearch(&ctx, sf, T, st, &v);
+  }
+  result.time_nid_ms += MsSince(t_nid_fine);
+  result.nid_evaluations = ctx.evaluations;
+  result.time_refine_ms = MsSince(t_refine) - result.time_nid_ms;
 
   const EdgeSet e_final = Extract(scene, camera, T, lo);
   const ChamferStats after = Chamfer(e_final, T, camera, full, kScoreClip, options.inlier_gate_px);
@@ -501,6 +670,23 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
   const double lmax = eig.eigenvalues()[5], lmin = eig.eigenvalues()[0];
   result.condition = lmax > 0 ? std::max(0.0, lmin) / lmax : 0.0;
 
+  if (use_nid) {
+    // Both sample sets (visible at the start, visible at the end) must agree
+    // that the photometric score improved.
+    const NidSamples s_end = Collect(&ctx, T, options.nid_samples);
+    result.nid_after = NidAt(&ctx, s_end, T, 0);
+    const double before_end = NidAt(&ctx, s_end, start, 0);
+    const double after_start = NidAt(&ctx, s0, T, 0);
+    const double gain = std::min(before_end - result.nid_after, result.nid_before - after_start);
+    const double moved = RotationDeg(T, start) + CentreDistance(T, start) / unit_m;
+    const double need = moved < 0.1 ? -1e-4 : options.min_nid_gain;
+    if (!(gain >= need)) {
+      std::ostringstream s;
+      s << "photometric score (NID) did not improve: " << result.nid_before << " -> "
+        << result.nid_after << " (gain " << gain << " < " << need << ")";
+      return reject(s.str());
+    }
+  }
   if (static_cast<int>(e_final.size()) < options.min_edge_points)
     return reject("too few edges at the refined pose: " + std::to_string(e_final.size()));
   if (!(result.score_after <= result.score_before * (1 + 1e-3) + 1e-6)) {

@@ -34,6 +34,12 @@ struct AlignOptions {
   // Prior on the camera centre: a start-centre offset of search_translation_m
   // costs as much as every edge point being this many px off (0 = none).
   double translation_prior_px = 0.25;
+  // Photometric (NID) stages and guard, used when the scene has intensity
+  // for at least min_nid_samples visible points: a moved pose is accepted
+  // only if its NID is lower than the start's by min_nid_gain.
+  int min_nid_samples = 2000;
+  int nid_samples = 40000, nid_coarse_samples = 12000;
+  double min_nid_gain = 0.002;
   void Validate() const;
 };
 
@@ -49,8 +55,10 @@ struct AlignResult {
   double inlier_fraction = 0;  // edge points within inlier_gate_px at the end
   double condition = 0;        // smallest / largest eigenvalue of the scaled Hessian
   int seeds_tried = 0;
+  double nid_before = 1, nid_after = 1;  // photometric score at start and end (lower is better)
+  int nid_samples = 0, nid_evaluations = 0;
   double time_ms = 0;
-  double time_edges_ms = 0, time_search_ms = 0, time_refine_ms = 0;
+  double time_edges_ms = 0, time_search_ms = 0, time_refine_ms = 0, time_nid_ms = 0;
 };
 
 // `scene` should be extracted at the coarse pose with a frustum margin and

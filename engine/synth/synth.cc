@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cctype>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -163,8 +164,18 @@ SynthSummary WriteSynthBundle(const std::string& out_dir, const SynthOptions& o)
   try {
     fs::create_directories(root / "images");
     fs::create_directories(root / "ground_truth");
+    // Images of an earlier, larger bundle in the same directory would not be
+    // listed in image_poses.txt but still be found by a directory scan.
+    for (const auto& entry : fs::directory_iterator(root / "images")) {
+      const std::string name = entry.path().filename().string();
+      if (name.size() == 12 && name.rfind("img_", 0) == 0 && entry.path().extension() == ".png" &&
+          std::all_of(name.begin() + 4, name.begin() + 8, ::isdigit) &&
+          std::stoi(name.substr(4, 4)) >= o.images) {
+        fs::remove(entry.path());
+      }
+    }
   } catch (const fs::filesystem_error& e) {
-    LIMNER_THROW("synth: cannot create '" << out_dir << "': " << e.code().message());
+    LIMNER_THROW("synth: cannot prepare '" << out_dir << "': " << e.code().message());
   }
 
   {
@@ -209,10 +220,17 @@ SynthSummary WriteSynthBundle(const std::string& out_dir, const SynthOptions& o)
     coarse.push_back({name, PerturbCameraPose(ref, angle * axis, offset * dir)});
     reference_poses.push_back(ref);
     Rng gain_rng(HashKey(StreamKey(o.seed, Stream::kExposure), static_cast<uint64_t>(i)));
+    gains.push_back(1.0 + o.exposure_spread * gain_rng.Uniform(-1, 1));
+  }
+  // The true colors are albedo at the session's mean exposure: no method can
+  // recover an absolute exposure, so the gains' geometric mean is exactly 1.
+  double log_mean = 0;
+  for (double g : gains) log_mean += std::log(g) / gains.size();
+  for (int i = 0; i < o.images; ++i) {
     // Rounded to what exposure.txt holds, so the file is exact.
-    gains.push_back(std::round((1.0 + o.exposure_spread * gain_rng.Uniform(-1, 1)) * 1e6) / 1e6);
+    gains[i] = std::round(gains[i] / std::exp(log_mean) * 1e6) / 1e6;
     char line[96];
-    std::snprintf(line, sizeof(line), "%s %.6f\n", name.c_str(), gains.back());
+    std::snprintf(line, sizeof(line), "%s %.6f\n", ImageName(i).c_str(), gains[i]);
     exposure_txt += line;
   }
   WriteText(root / "image_poses.txt", FormatImagePoses(coarse));

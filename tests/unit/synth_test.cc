@@ -299,7 +299,13 @@ TEST_F(SynthBundleTest, ImagesShowTrueColors) {
 TEST_F(SynthBundleTest, DeterministicForASeedWhateverTheThreads) {
   SynthOptions o = TinyOptions();
   o.threads = 1;
+  // Leftovers of an earlier, larger bundle are removed; other files are kept.
+  fs::create_directories(*dir_ / "b/images");
+  std::ofstream(*dir_ / "b/images/img_0009.png") << "stale";
+  std::ofstream(*dir_ / "b/images/notes.txt") << "mine";
   const SynthSummary again = WriteSynthBundle((*dir_ / "b").string(), o);
+  EXPECT_FALSE(fs::exists(*dir_ / "b/images/img_0009.png"));
+  EXPECT_TRUE(fs::exists(*dir_ / "b/images/notes.txt"));
   EXPECT_EQ(again.points, summary_.points);
   for (const char* f : {"map.ply", "camera.yaml", "image_poses.txt", "images/img_0000.png",
                         "images/img_0002.png", "ground_truth/reference_poses.txt",

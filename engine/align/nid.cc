@@ -1,0 +1,192 @@
+#include "engine/align/nid.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <numeric>
+#include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "engine/core/check.h"
+
+namespace limner {
+
+void NidImagePyramid::Build(const ImageView& image, int levels) {
+  LIMNER_CHECK(image.data != nullptr && image.width > 8 && image.height > 8, "empty image");
+  LIMNER_CHECK(levels >= 1 && levels <= 6, "NID levels must be in [1, 6]");
+  const cv::Mat bgr(image.height, image.width, CV_8UC3, const_cast<uint8_t*>(image.data),
+                    image.step);
+  cv::Mat gray;
+  cv::cvtColor(bgr, gray, cv::COLOR_BGR2GRAY);
+  // Equalization table from the full-resolution histogram.
+  std::vector<double> hist(256, 0);
+  for (int y = 0; y < gray.rows; y += 2) {
+    const uint8_t* row = gray.ptr<uint8_t>(y);
+    for (int x = 0; x < gray.cols; x += 2) ++hist[row[x]];
+  }
+  const double total = std::accumulate(hist.begin(), hist.end(), 0.0);
+  float lut[256];
+  double acc = 0;
+  for (int v = 0; v < 256; ++v) {
+    const double mid = acc + 0.5 * hist[v];
+    acc += hist[v];
+    lut[v] = static_cast<float>((kNidBins - 1) * mid / std::max(1.0, total));
+  }
+  cv::Mat blurred;
+  cv::GaussianBlur(gray, blurred, cv::Size(0, 0), 1.0);
+  levels_.clear();
+  cv::Mat cur = blurred;
+  for (int l = 0; l < levels; ++l) {
+    if (l > 0) {
+      if (cur.cols < 32 || cur.rows < 32) break;
+      cv::Mat down;
+      cv::pyrDown(cur, down);
+      cur = down;
+    }
+    Level lv;
+    lv.width = cur.cols;
+    lv.height = cur.rows;
+    lv.scale = 1 << l;
+    lv.bins.resize(static_cast<size_t>(cur.cols) * cur.rows);
+    for (int y = 0; y < cur.rows; ++y) {
+      const uint8_t* row = cur.ptr<uint8_t>(y);
+      float* out = &lv.bins[static_cast<size_t>(y) * cur.cols];
+      for (int x = 0; x < cur.cols; ++x) out[x] = lut[row[x]];
+    }
+    levels_.push_back(std::move(lv));
+  }
+}
+
+void CollectNidSamples(const Scene& scene, const Camera& camera, const Eigen::Matrix3d& R_d,
+                       const Eigen::Vector3d& t_d, const NidSampleOptions& o, NidSamples* out) {
+  out->local.clear();
+  out->bin.clear();
+  out->frac.clear();
+  if (scene.intensity.size() != scene.size() || scene.size() == 0) return;
+  const Eigen::Matrix3f R = R_d.cast<float>();
+  const Eigen::Vector3f t = t_d.cast<float>();
+  const int W = camera.width, H = camera.height;
+  const float inv_cell = 1.0f / o.cell_px;
+  const int cols = (W + o.cell_px - 1) / o.cell_px, rows = (H + o.cell_px - 1) / o.cell_px;
+  const float splat_k = o.splat_scale * static_cast<float>(0.5 * (camera.fx + camera.fy)) * inv_cell;
+  struct P {
+    float u, v, z;
+    uint32_t index;
+    int r;
+  };
+  std::vector<P> pts;
+  pts.reserve(scene.size() / 2);
+  for (size_t i = 0; i < scene.size(); ++i) {
+    const Eigen::Vector3f pc = R * scene.positions[i] + t;
+    float uv[2];
+    if (!camera.Project(pc.data(), uv)) continue;
+    if (!(uv[0] >= o.border_px && uv[1] >= o.border_px && uv[0] <= W - 1 - o.border_px &&
+          uv[1] <= H - 1 - o.border_px))
+      continue;
+    const int r = static_cast<int>(
+        std::min<float>(o.max_splat_cells, splat_k * scene.spacing[i] / pc.z()));
+    pts.push_back({uv[0], uv[1], pc.z(), static_cast<uint32_t>(i), r});
+  }
+  std::vector<float> depth(static_cast<size_t>(cols) * rows, std::numeric_limits<float>::infinity());
+  for (const P& p : pts) {
+    const int cx = static_cast<int>(p.u * inv_cell), cy = static_cast<int>(p.v * inv_cell);
+    const int x0 = std::max(0, cx - p.r), x1 = std::min(cols - 1, cx + p.r);
+    const int y0 = std::max(0, cy - p.r), y1 = std::min(rows - 1, cy + p.r);
+    for (int y = y0; y <= y1; ++y) {
+      float* d = &depth[static_cast<size_t>(y) * cols];
+      for (int x = x0; x <= x1; ++x) d[x] = std::min(d[x], p.z);
+    }
+  }
+  std::vector<uint32_t> vis;
+  vis.reserve(pts.size());
+  for (const P& p : pts) {
+    const size_t c = static_cast<size_t>(p.v * inv_cell) * cols + static_cast<size_t>(p.u * inv_cell);
+    if (p.z > depth[c] + o.occlusion_tol_m + o.occlusion_tol_rel * p.z) continue;
+    vis.push_back(p.index);
+  }
+  if (vis.size() > o.max_points) {
+    std::vector<uint32_t> thin;
+    thin.reserve(o.max_points);
+    const double step = static_cast<double>(vis.size()) / o.max_points;
+    for (size_t k = 0; k < o.max_points; ++k) thin.push_back(vis[static_cast<size_t>(k * step)]);
+    vis.swap(thin);
+  }
+  if (vis.size() < 2) return;
+  // Rank equalization of the intensity (ties share their mean rank).
+  std::vector<uint32_t> order(vis.size());
+  std::iota(order.begin(), order.end(), 0u);
+  std::sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) {
+    return scene.intensity[vis[a]] < scene.intensity[vis[b]];
+  });
+  std::vector<float> coord(vis.size());
+  const double denom = static_cast<double>(vis.size() - 1);
+  for (size_t a = 0; a < order.size();) {
+    size_t b = a;
+    const float v = scene.intensity[vis[order[a]]];
+    while (b + 1 < order.size() && scene.intensity[vis[order[b + 1]]] == v) ++b;
+    const float c = static_cast<float>((kNidBins - 1) * (0.5 * (a + b)) / denom);
+    for (size_t k = a; k <= b; ++k) coord[order[k]] = c;
+    a = b + 1;
+  }
+  out->local.reserve(vis.size());
+  out->bin.reserve(vis.size());
+  out->frac.reserve(vis.size());
+  for (size_t k = 0; k < vis.size(); ++k) {
+    const float c = std::min<float>(kNidBins - 1 - 1e-4f, std::max(0.0f, coord[k]));
+    const int b = static_cast<int>(c);
+    out->local.push_back(scene.positions[vis[k]]);
+    out->bin.push_back(static_cast<uint8_t>(b));
+    out->frac.push_back(c - b);
+  }
+}
+
+NidValue EvaluateNid(const NidSamples& s, const Camera& camera, const Eigen::Matrix3f& R,
+                     const Eigen::Vector3f& t, const NidImagePyramid::Level& level) {
+  NidValue out;
+  double joint[kNidBins + 1][kNidBins + 1] = {};
+  const float inv_s = 1.0f / level.scale;
+  const float max_c = level.width - 1.001f, max_r = level.height - 1.001f;
+  const int W = level.width;
+  size_t used = 0;
+  for (size_t k = 0; k < s.size(); ++k) {
+    const Eigen::Vector3f pc = R * s.local[k] + t;
+    float uv[2];
+    if (!camera.Project(pc.data(), uv)) continue;
+    const float c = (uv[0] + 0.5f) * inv_s - 0.5f, r = (uv[1] + 0.5f) * inv_s - 0.5f;
+    if (!(c >= 0 && r >= 0 && c <= max_c && r <= max_r)) continue;
+    const int x0 = static_cast<int>(c), y0 = static_cast<int>(r);
+    const float fx = c - x0, fy = r - y0;
+    const float* a = &level.bins[static_cast<size_t>(y0) * W + x0];
+    const float* b = a + W;
+    const float g = (1 - fy) * ((1 - fx) * a[0] + fx * a[1]) + fy * ((1 - fx) * b[0] + fx * b[1]);
+    const int gi = std::min(kNidBins - 2, static_cast<int>(g));
+    const float gf = std::min(1.0f, g - gi);
+    const int li = s.bin[k];
+    const float lf = s.frac[k];
+    joint[li][gi] += (1 - lf) * (1 - gf);
+    joint[li][gi + 1] += (1 - lf) * gf;
+    joint[li + 1][gi] += lf * (1 - gf);
+    joint[li + 1][gi + 1] += lf * gf;
+    ++used;
+  }
+  out.used = used;
+  if (used < 16) return out;
+  const double n = static_cast<double>(used);
+  double hx = 0, hy = 0, hxy = 0;
+  double mx[kNidBins + 1] = {}, my[kNidBins + 1] = {};
+  for (int i = 0; i <= kNidBins; ++i)
+    for (int j = 0; j <= kNidBins; ++j) {
+      const double p = joint[i][j] / n;
+      mx[i] += p;
+      my[j] += p;
+      if (p > 0) hxy -= p * std::log(p);
+    }
+  for (int i = 0; i <= kNidBins; ++i) {
+    if (mx[i] > 0) hx -= mx[i] * std::log(mx[i]);
+    if (my[i] > 0) hy -= my[i] * std::log(my[i]);
+  }
+  out.nid = hxy > 0 ? 2.0 - (hx + hy) / hxy : 1.0;
+  return out;
+}
+
+}  // namespace limner
