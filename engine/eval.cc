@@ -17,6 +17,13 @@
 namespace limner {
 namespace {
 
+double Percentile(std::vector<uint16_t> v, double q) {
+  if (v.empty()) return 0;
+  const size_t k = std::min(v.size() - 1, static_cast<size_t>(q * v.size()));
+  std::nth_element(v.begin(), v.begin() + k, v.end());
+  return v[k];
+}
+
 double Median(std::vector<double> v) {
   if (v.empty()) return 0;
   std::sort(v.begin(), v.end());
@@ -78,6 +85,12 @@ std::string EvaluateColoring(const EvalOptions& options) {
     rgb_of[i] = colored.rgb[k];
   }
   double err[3] = {0, 0, 0};
+  // Per source image: where the error comes from, to tell a misaligned image
+  // from an inherently hard one.
+  std::vector<double> image_err(bundle.images.size(), 0.0);
+  std::vector<size_t> image_count(bundle.images.size(), 0);
+  std::vector<uint16_t> point_err;
+  point_err.reserve(colored.size());
   size_t colored_count = 0, visible = 0, visible_colored = 0, colored_not_visible = 0;
   for (size_t i = 0; i < map.size(); ++i) {
     const bool is_visible = visible_images[i] > 0;
@@ -86,14 +99,27 @@ std::string EvaluateColoring(const EvalOptions& options) {
     ++colored_count;
     visible_colored += is_visible;
     colored_not_visible += !is_visible;
-    for (int c = 0; c < 3; ++c) err[c] += std::abs(int(rgb_of[i][c]) - int(truth.rgb[i][c]));
+    int e = 0;
+    for (int c = 0; c < 3; ++c) {
+      const int d = std::abs(int(rgb_of[i][c]) - int(truth.rgb[i][c]));
+      err[c] += d;
+      e += d;
+    }
+    point_err.push_back(static_cast<uint16_t>(e));
+    if (static_cast<size_t>(image_of[i]) < image_err.size()) {
+      image_err[image_of[i]] += e / 3.0;
+      ++image_count[image_of[i]];
+    }
   }
   nlohmann::json out;
   const double denom = std::max<size_t>(1, colored_count);
   out["color_error"] = {{"red", err[0] / denom},
                         {"green", err[1] / denom},
                         {"blue", err[2] / denom},
-                        {"overall", (err[0] + err[1] + err[2]) / (3 * denom)}};
+                        {"overall", (err[0] + err[1] + err[2]) / (3 * denom)},
+                        {"p50", Percentile(point_err, 0.50) / 3.0},
+                        {"p90", Percentile(point_err, 0.90) / 3.0},
+                        {"p99", Percentile(point_err, 0.99) / 3.0}};
   out["points"] = map.size();
   out["colored"] = colored_count;
   out["visible"] = visible;
@@ -131,6 +157,9 @@ std::string EvaluateColoring(const EvalOptions& options) {
                         {"translation_error_cm", t},
                         {"reprojection_displacement_px", d}};
     if (status.count(ref.name)) j["status"] = status[ref.name];
+    const size_t id = bt->second - bundle.images.data();
+    j["points_colored"] = image_count[id];
+    j["color_error"] = image_count[id] ? image_err[id] / image_count[id] : 0.0;
     images.push_back(std::move(j));
   }
   out["poses"] = {{"source", options.report_path.empty() ? "bundle coarse poses" : "report"},

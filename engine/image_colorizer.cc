@@ -19,6 +19,75 @@ inline float FastAcos(float x) {
 
 inline uint8_t RoundToByte(float v) { return static_cast<uint8_t>(v + 0.5f); }
 
+// The hot loop of every scene job: float math with the distortion model's
+// constants hoisted, and the rational denominator skipped when it is 1
+// (plumb_bob), which the generic templated Camera::Project cannot know.
+// Equidistant lenses take the generic path.
+struct PolynomialProjector {
+  float fx, fy, cx, cy, k1, k2, k3, p1, p2, k4, k5, k6, max_r2;
+  bool rational;
+  explicit PolynomialProjector(const Camera& c)
+      : fx(c.fx), fy(c.fy), cx(c.cx), cy(c.cy), k1(c.dist[0]), k2(c.dist[1]), k3(c.dist[4]),
+        p1(c.dist[2]), p2(c.dist[3]), k4(c.dist[5]), k5(c.dist[6]), k6(c.dist[7]),
+        max_r2(static_cast<float>(std::min(c.max_r2, 1e30))),
+        rational(c.dist[5] != 0 || c.dist[6] != 0 || c.dist[7] != 0) {}
+  bool operator()(const Eigen::Vector3f& pc, float* uv) const {
+    if (!(pc.z() > 1e-6f)) return false;
+    const float iz = 1.0f / pc.z();
+    const float x = pc.x() * iz, y = pc.y() * iz;
+    const float r2 = x * x + y * y;
+    if (!(r2 < max_r2)) return false;
+    float radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3));
+    if (rational) radial /= 1 + r2 * (k4 + r2 * (k5 + r2 * k6));
+    const float xy2 = 2 * x * y;
+    uv[0] = fx * (x * radial + p1 * xy2 + p2 * (r2 + 2 * x * x)) + cx;
+    uv[1] = fy * (y * radial + p1 * (r2 + 2 * y * y) + p2 * xy2) + cy;
+    return true;
+  }
+};
+
+struct GenericProjector {
+  const Camera& camera;
+  bool operator()(const Eigen::Vector3f& pc, float* uv) const { return camera.Project(pc.data(), uv); }
+};
+
+template <typename Projector>
+size_t ProjectWith(const Projector& project, const Scene& scene, const Camera& camera,
+                   const Rigid3d& world_from_camera, const VisibilityOptions& options,
+                   ProjectedPoints* out) {
+  const size_t n = scene.size();
+  size_t m = 0;
+  const Rigid3d camera_from_world = world_from_camera.Inverse();
+  const Eigen::Matrix3f R = camera_from_world.rotation.toRotationMatrix().cast<float>();
+  const Eigen::Vector3f t = (camera_from_world * scene.origin).cast<float>();
+  // The camera centre in the scene's frame: range and incidence need no rotation.
+  const Eigen::Vector3f centre = (world_from_camera.translation - scene.origin).cast<float>();
+  const float max_u = camera.width - 1, max_v = camera.height - 1;
+  const float splat_k = options.splat_scale * static_cast<float>(0.5 * (camera.fx + camera.fy));
+  const Eigen::Vector3f* positions = scene.positions.data();
+  const Eigen::Vector3f* normals = scene.normals.data();
+  const float* spacing = scene.spacing.data();
+  for (size_t i = 0; i < n; ++i) {
+    const Eigen::Vector3f pc = R * positions[i] + t;
+    float uv[2];
+    if (!project(pc, uv)) continue;
+    if (!(uv[0] >= 0 && uv[1] >= 0 && uv[0] <= max_u && uv[1] <= max_v)) continue;
+    const Eigen::Vector3f ray = positions[i] - centre;
+    const float range = ray.norm();
+    out->u[m] = uv[0];
+    out->v[m] = uv[1];
+    out->z[m] = pc.z();
+    out->splat_px[m] = splat_k * spacing[i] / pc.z();
+    out->range[m] = range;
+    // An undetermined (zero) normal counts as grazing.
+    out->cos_incidence[m] =
+        std::min(1.0f, std::fabs(normals[i].dot(ray)) / std::max(range, 1e-6f));
+    out->scene_index[m] = static_cast<uint32_t>(i);
+    ++m;
+  }
+  return m;
+}
+
 }  // namespace
 
 void ProjectScene(const Scene& scene, const Camera& camera, const Rigid3d& world_from_camera,
@@ -27,29 +96,11 @@ void ProjectScene(const Scene& scene, const Camera& camera, const Rigid3d& world
   // Sized once and trimmed at the end: push_back's checks cost more than the math.
   out->u.resize(n), out->v.resize(n), out->z.resize(n), out->splat_px.resize(n);
   out->range.resize(n), out->cos_incidence.resize(n), out->scene_index.resize(n);
-  size_t m = 0;
-  const Rigid3d camera_from_world = world_from_camera.Inverse();
-  const Eigen::Matrix3f R = camera_from_world.rotation.toRotationMatrix().cast<float>();
-  const Eigen::Vector3f t = (camera_from_world * scene.origin).cast<float>();
-  const float max_u = camera.width - 1, max_v = camera.height - 1;
-  const float splat_k = options.splat_scale * static_cast<float>(0.5 * (camera.fx + camera.fy));
-  for (size_t i = 0; i < n; ++i) {
-    const Eigen::Vector3f pc = R * scene.positions[i] + t;
-    float uv[2];
-    if (!camera.Project(pc.data(), uv)) continue;
-    if (!(uv[0] >= 0 && uv[1] >= 0 && uv[0] <= max_u && uv[1] <= max_v)) continue;
-    out->u[m] = uv[0];
-    out->v[m] = uv[1];
-    out->z[m] = pc.z();
-    out->splat_px[m] = splat_k * scene.spacing[i] / pc.z();
-    const float range = pc.norm();
-    out->range[m] = range;
-    // An undetermined (zero) normal counts as grazing.
-    out->cos_incidence[m] = std::min(1.0f, std::fabs((R * scene.normals[i]).dot(pc)) /
-                                               std::max(range, 1e-6f));
-    out->scene_index[m] = static_cast<uint32_t>(i);
-    ++m;
-  }
+  const size_t m =
+      camera.model == DistortionModel::kEquidistant
+          ? ProjectWith(GenericProjector{camera}, scene, camera, world_from_camera, options, out)
+          : ProjectWith(PolynomialProjector(camera), scene, camera, world_from_camera, options,
+                        out);
   out->u.resize(m), out->v.resize(m), out->z.resize(m), out->splat_px.resize(m);
   out->range.resize(m), out->cos_incidence.resize(m), out->scene_index.resize(m);
 }

@@ -1,6 +1,8 @@
 #include "engine/pipeline.h"
 
+#include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <mutex>
 #include <opencv2/imgcodecs.hpp>
@@ -24,17 +26,45 @@ cv::Mat LoadImageChecked(const BundleImage& image, const Camera& camera) {
   return pixels;
 }
 
+// Aligns the image against a scene cut at its coarse pose with a margin; on
+// rejection the coarse pose stays, with a reprojection error that makes its
+// colors lose.
+void RefinePose(const SurfaceGeometry& geometry, const std::vector<float>* intensity,
+                const Camera& camera, const ImageView& view, const ColorizeOptions& options,
+                ImageResult* r) {
+  SceneOptions scene_options = options.scene;
+  scene_options.frustum_margin_px = std::max(scene_options.frustum_margin_px,
+                                             options.align_frustum_margin_px);
+  Scene scene;
+  ExtractScene(geometry, intensity, 0, camera, r->world_from_camera_coarse, scene_options, &scene);
+  r->refine_attempted = true;
+  r->alignment = AlignImage(scene, camera, r->world_from_camera_coarse, view, options.align);
+  r->status = r->alignment.status;
+  r->message = r->alignment.reason;
+  if (r->alignment.status == "refined") {
+    r->world_from_camera = r->alignment.world_from_camera;
+    r->reprojection_error_px = r->alignment.reprojection_error_px;
+  } else {
+    r->reprojection_error_px =
+        std::max<double>(options.rejected_reprojection_px, r->alignment.reprojection_error_px);
+  }
+}
+
 }  // namespace
 
 void ColorizeOptions::Validate() const {
   LIMNER_CHECK(std::isfinite(prior_reprojection_px) && prior_reprojection_px >= 0,
                "prior_reprojection_px must be >= 0");
+  LIMNER_CHECK(std::isfinite(rejected_reprojection_px) && rejected_reprojection_px >= 0,
+               "rejected_reprojection_px must be >= 0");
+  LIMNER_CHECK(align_frustum_margin_px >= 0, "align_frustum_margin_px must be >= 0");
   LIMNER_CHECK(threads >= 0, "threads must be >= 0, got " << threads);
   scene.Validate();
   normals.Validate();
   colorizer.Validate();
   score.Validate();
   exposure.Validate();
+  if (refine) align.Validate();
 }
 
 ColorizeResult ColorizeBundle(const Bundle& bundle, const PointCloud& map,
@@ -78,12 +108,12 @@ ColorizeResult ColorizeBundle(const Bundle& bundle, const PointCloud& map,
           r.world_from_camera = entry.world_from_camera_coarse;
           r.reprojection_error_px = options.prior_reprojection_px;
           r.status = "coarse";
-          if (options.refine) r.message = "target-free refinement is not available in this build";
           const cv::Mat pixels = LoadImageChecked(entry, camera);
+          const ImageView view{pixels.data, pixels.cols, pixels.rows, pixels.step};
+          const std::vector<float>* intensity = map.intensity.empty() ? nullptr : &map.intensity;
           Scene scene;
-          ExtractScene(geometry, &map.intensity, 0, camera, r.world_from_camera, options.scene,
-                       &scene);
-          ImageView view{pixels.data, pixels.cols, pixels.rows, pixels.step};
+          if (options.refine) RefinePose(geometry, intensity, camera, view, options, &r);
+          ExtractScene(geometry, intensity, 0, camera, r.world_from_camera, options.scene, &scene);
           ColorizeImage(scene, camera, r.world_from_camera, view, static_cast<uint16_t>(i),
                         static_cast<float>(r.reprojection_error_px), options.colorizer,
                         &result.candidates[i]);
@@ -93,7 +123,7 @@ ColorizeResult ColorizeBundle(const Bundle& bundle, const PointCloud& map,
           std::lock_guard<std::mutex> lock(progress_mutex);
           ++done;
           say("colorize: image " + std::to_string(done) + "/" + std::to_string(num_images) + " " +
-              entry.name + ": " + std::to_string(r.candidates) + " candidates");
+              entry.name + ": " + r.status + ", " + std::to_string(r.candidates) + " candidates");
         }
       },
       1);

@@ -7,6 +7,7 @@
 #include <string>
 #include <vector>
 
+#include "engine/align/alignment.h"
 #include "engine/candidate.h"
 #include "engine/core/bundle.h"
 #include "engine/core/point_cloud.h"
@@ -25,6 +26,13 @@ struct ColorizeOptions {
   // The reprojection error assumed for an image whose pose was not refined:
   // the reprojection term of its candidates' scores.
   float prior_reprojection_px = 2.0f;
+  // An image whose refinement was rejected keeps its coarse pose with this
+  // reprojection error, so its colors lose wherever a refined image sees.
+  float rejected_reprojection_px = 20.0f;
+  // The scene the alignment sees extends this far past the image border, so
+  // points that the true pose brings into view are there to match.
+  double align_frustum_margin_px = 150.0;
+  AlignOptions align;
   int threads = 0;  // 0 = all cores
   bool progress = false;
   SceneOptions scene;
@@ -40,6 +48,8 @@ struct ImageResult {
   std::string camera;
   std::string status = "coarse";  // "refined" | "coarse" | "failed"
   std::string message;            // why refinement was rejected or the job failed
+  bool refine_attempted = false;
+  AlignResult alignment;  // meaningful when refine_attempted
   Rigid3d world_from_camera;
   Rigid3d world_from_camera_coarse;
   double reprojection_error_px = 0;

@@ -15,6 +15,29 @@ nlohmann::json PoseJson(const Rigid3d& pose) {
   return nlohmann::json(std::vector<double>(m.begin(), m.end()));
 }
 
+// What the refinement saw and decided, so a rejected one can be diagnosed.
+nlohmann::json AlignmentJson(const AlignResult& a) {
+  return {{"status", a.status},
+          {"reason", a.reason},
+          {"reprojection_error_px", a.reprojection_error_px},
+          {"score_before", a.score_before},
+          {"score_after", a.score_after},
+          {"nid_before", a.nid_before},
+          {"nid_after", a.nid_after},
+          {"edge_points", a.edge_points},
+          {"depth_edge_points", a.depth_edge_points},
+          {"intensity_edge_points", a.intensity_edge_points},
+          {"image_edge_pixels", a.image_edge_pixels},
+          {"inlier_fraction", a.inlier_fraction},
+          {"condition", a.condition},
+          {"time_ms",
+           {{"total", a.time_ms},
+            {"edges", a.time_edges_ms},
+            {"search", a.time_search_ms},
+            {"refine", a.time_refine_ms},
+            {"nid", a.time_nid_ms}}}};
+}
+
 }  // namespace
 
 std::string ReportToJson(const ColorizeResult& result) {
@@ -32,6 +55,7 @@ std::string ReportToJson(const ColorizeResult& result) {
                         {"exposure_gain", r.exposure_gain},
                         {"time_ms", r.time_ms}};
     if (!r.message.empty()) j["message"] = r.message;
+    if (r.refine_attempted) j["alignment"] = AlignmentJson(r.alignment);
     images.push_back(std::move(j));
   }
   nlohmann::json report = {
