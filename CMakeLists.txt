@@ -11,7 +11,7 @@ endif()
 # Off by default: PCL and Ceres are built for baseline x86-64, and Eigen's
 # alignment differs under AVX, so mixing them is unsafe (see README).
 option(LIMNER_NATIVE "Optimize for the build machine's CPU (-march=native)" OFF)
-set(CMAKE_CXX_FLAGS_RELEASE "-O3")
+set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
 if(LIMNER_NATIVE)
   string(APPEND CMAKE_CXX_FLAGS_RELEASE " -march=native")
 endif()

@@ -17,34 +17,98 @@ inline float FastAcos(float x) {
   return x >= 0 ? r : 3.14159265f - r;
 }
 
-inline uint8_t RoundToByte(float v) { return static_cast<uint8_t>(v + 0.5f); }
-
-// The hot loop of every scene job: float math with the distortion model's
-// constants hoisted, and the rational denominator skipped when it is 1
-// (plumb_bob), which the generic templated Camera::Project cannot know.
-// Equidistant lenses take the generic path.
-struct PolynomialProjector {
-  float fx, fy, cx, cy, k1, k2, k3, p1, p2, k4, k5, k6, max_r2;
-  bool rational;
-  explicit PolynomialProjector(const Camera& c)
-      : fx(c.fx), fy(c.fy), cx(c.cx), cy(c.cy), k1(c.dist[0]), k2(c.dist[1]), k3(c.dist[4]),
-        p1(c.dist[2]), p2(c.dist[3]), k4(c.dist[5]), k5(c.dist[6]), k6(c.dist[7]),
-        max_r2(static_cast<float>(std::min(c.max_r2, 1e30))),
-        rational(c.dist[5] != 0 || c.dist[6] != 0 || c.dist[7] != 0) {}
-  bool operator()(const Eigen::Vector3f& pc, float* uv) const {
-    if (!(pc.z() > 1e-6f)) return false;
-    const float iz = 1.0f / pc.z();
-    const float x = pc.x() * iz, y = pc.y() * iz;
-    const float r2 = x * x + y * y;
-    if (!(r2 < max_r2)) return false;
-    float radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3));
-    if (rational) radial /= 1 + r2 * (k4 + r2 * (k5 + r2 * k6));
-    const float xy2 = 2 * x * y;
-    uv[0] = fx * (x * radial + p1 * xy2 + p2 * (r2 + 2 * x * x)) + cx;
-    uv[1] = fy * (y * radial + p1 * (r2 + 2 * y * y) + p2 * xy2) + cy;
-    return true;
+// Bilinear sampling in 8.8 fixed point: the same colors as float weights to
+// within one level, without twelve int-to-float conversions per sample.
+inline void SampleRgbFixedPoint(const ImageView& image, float u, float v, uint8_t rgb[3]) {
+  int x0 = static_cast<int>(u), y0 = static_cast<int>(v);
+  if (x0 >= image.width - 1) x0 = image.width - 2;
+  if (y0 >= image.height - 1) y0 = image.height - 2;
+  const int ax = static_cast<int>((u - x0) * 256.0f + 0.5f);
+  const int ay = static_cast<int>((v - y0) * 256.0f + 0.5f);
+  const uint8_t* a = image.data + y0 * image.step + x0 * 3;
+  const uint8_t* b = a + image.step;
+  for (int ch = 0; ch < 3; ++ch) {
+    const int top = a[ch] * (256 - ax) + a[ch + 3] * ax;
+    const int bottom = b[ch] * (256 - ax) + b[ch + 3] * ax;
+    rgb[2 - ch] = static_cast<uint8_t>((top * (256 - ay) + bottom * ay + 32768) >> 16);
   }
-};
+}
+
+// Plumb_bob and rational_polynomial lenses, the hot loop of every scene job:
+// blocks of points go through branch-free float loops the compiler
+// vectorizes (the generic templated Camera::Project is scalar double and
+// cannot skip the rational denominator when it is 1), then a compaction
+// pass keeps the points inside the image.
+template <bool kRational>
+size_t ProjectPolynomial(const Scene& scene, const Camera& camera,
+                         const Rigid3d& world_from_camera, const VisibilityOptions& options,
+                         ProjectedPoints* out) {
+  const float fx = camera.fx, fy = camera.fy, cx = camera.cx, cy = camera.cy;
+  const float k1 = camera.dist[0], k2 = camera.dist[1], p1 = camera.dist[2],
+              p2 = camera.dist[3], k3 = camera.dist[4], k4 = camera.dist[5],
+              k5 = camera.dist[6], k6 = camera.dist[7];
+  const float max_r2 = static_cast<float>(std::min(camera.max_r2, 1e30));
+  const Rigid3d camera_from_world = world_from_camera.Inverse();
+  const Eigen::Matrix3f R = camera_from_world.rotation.toRotationMatrix().cast<float>();
+  const Eigen::Vector3f t = (camera_from_world * scene.origin).cast<float>();
+  // The camera centre in the scene's frame: range and incidence need no rotation.
+  const Eigen::Vector3f c = (world_from_camera.translation - scene.origin).cast<float>();
+  const float max_u = camera.width - 1, max_v = camera.height - 1;
+  const float splat_k = options.splat_scale * static_cast<float>(0.5 * (camera.fx + camera.fy));
+  // Plain locals: the loop body must be free of anything the vectorizer
+  // sees as control flow (Eigen accessors, std::min's references).
+  const float r00 = R(0, 0), r01 = R(0, 1), r02 = R(0, 2), r10 = R(1, 0), r11 = R(1, 1),
+              r12 = R(1, 2), r20 = R(2, 0), r21 = R(2, 1), r22 = R(2, 2);
+  const float tx = t.x(), ty = t.y(), tz = t.z(), ccx = c.x(), ccy = c.y(), ccz = c.z();
+  const float* P = scene.positions.data()->data();
+  const float* N = scene.normals.data()->data();
+  const float* spacing = scene.spacing.data();
+
+  constexpr size_t kBlock = 256;
+  alignas(32) float bu[kBlock], bv[kBlock], bz[kBlock], bs[kBlock], br[kBlock], bc[kBlock];
+  alignas(32) int keep[kBlock];
+  const size_t n = scene.size();
+  size_t m = 0;
+  for (size_t base = 0; base < n; base += kBlock) {
+    const size_t nb = std::min(kBlock, n - base);
+    const float* p = P + 3 * base;
+    const float* q = N + 3 * base;
+    const float* s = spacing + base;
+    for (size_t j = 0; j < nb; ++j) {
+      const float X = p[3 * j], Y = p[3 * j + 1], Z = p[3 * j + 2];
+      const float xc = r00 * X + r01 * Y + r02 * Z + tx;
+      const float yc = r10 * X + r11 * Y + r12 * Z + ty;
+      const float zc = r20 * X + r21 * Y + r22 * Z + tz;
+      const float iz = 1.0f / zc;
+      const float x = xc * iz, y = yc * iz;
+      const float r2 = x * x + y * y;
+      float radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3));
+      if (kRational) radial /= 1 + r2 * (k4 + r2 * (k5 + r2 * k6));
+      const float xy2 = 2 * x * y;
+      const float u = fx * (x * radial + p1 * xy2 + p2 * (r2 + 2 * x * x)) + cx;
+      const float v = fy * (y * radial + p1 * (r2 + 2 * y * y) + p2 * xy2) + cy;
+      const float rx = X - ccx, ry = Y - ccy, rz = Z - ccz;
+      const float range = std::sqrt(rx * rx + ry * ry + rz * rz);
+      // An undetermined (zero) normal counts as grazing.
+      const float dot = std::fabs(q[3 * j] * rx + q[3 * j + 1] * ry + q[3 * j + 2] * rz);
+      bu[j] = u, bv[j] = v, bz[j] = zc;
+      bs[j] = splat_k * s[j] * iz;
+      br[j] = range;
+      const float cos_inc = dot / (range > 1e-6f ? range : 1e-6f);
+      bc[j] = cos_inc < 1.0f ? cos_inc : 1.0f;
+      // NaN (behind or at the camera) fails every comparison.
+      keep[j] = (zc > 1e-6f) & (r2 < max_r2) & (u >= 0) & (v >= 0) & (u <= max_u) & (v <= max_v);
+    }
+    for (size_t j = 0; j < nb; ++j) {
+      if (!keep[j]) continue;
+      out->u[m] = bu[j], out->v[m] = bv[j], out->z[m] = bz[j], out->splat_px[m] = bs[j];
+      out->range[m] = br[j], out->cos_incidence[m] = bc[j];
+      out->scene_index[m] = static_cast<uint32_t>(base + j);
+      ++m;
+    }
+  }
+  return m;
+}
 
 struct GenericProjector {
   const Camera& camera;
@@ -99,8 +163,9 @@ void ProjectScene(const Scene& scene, const Camera& camera, const Rigid3d& world
   const size_t m =
       camera.model == DistortionModel::kEquidistant
           ? ProjectWith(GenericProjector{camera}, scene, camera, world_from_camera, options, out)
-          : ProjectWith(PolynomialProjector(camera), scene, camera, world_from_camera, options,
-                        out);
+      : camera.dist[5] != 0 || camera.dist[6] != 0 || camera.dist[7] != 0
+          ? ProjectPolynomial<true>(scene, camera, world_from_camera, options, out)
+          : ProjectPolynomial<false>(scene, camera, world_from_camera, options, out);
   out->u.resize(m), out->v.resize(m), out->z.resize(m), out->splat_px.resize(m);
   out->range.resize(m), out->cos_incidence.resize(m), out->scene_index.resize(m);
 }
@@ -117,7 +182,8 @@ void ColorizeImage(const Scene& scene, const Camera& camera, const Rigid3d& worl
   thread_local ProjectedPoints pts;
   ProjectScene(scene, camera, world_from_camera, vis, &pts);
 
-  DepthBuffer zbuf(camera.width, camera.height, vis);
+  thread_local DepthBuffer zbuf;
+  zbuf.Reset(camera.width, camera.height, vis);
   zbuf.Splat(pts);
   zbuf.ComputeEdgeMask();
 
@@ -130,7 +196,19 @@ void ColorizeImage(const Scene& scene, const Camera& camera, const Rigid3d& worl
   s.projected = pts.size();
   size_t next = out->size();
   out->resize(next + pts.size());
+  // The depth cell and the pixels of a point are scattered loads that miss
+  // the cache (a 1.3 MB z-buffer, a 4 MB image): ask for them a few points
+  // ahead so the misses overlap instead of stalling one by one.
+  constexpr size_t kPrefetchAhead = 16;
+  const float* depth_data = zbuf.depth_data();
   for (size_t k = 0; k < pts.size(); ++k) {
+    if (k + kPrefetchAhead < pts.size()) {
+      const float pu = pts.u[k + kPrefetchAhead], pv = pts.v[k + kPrefetchAhead];
+      __builtin_prefetch(depth_data + zbuf.cell_of(pu, pv));
+      const uint8_t* px = image.data + static_cast<size_t>(pv) * image.step + static_cast<size_t>(pu) * 3;
+      __builtin_prefetch(px);
+      __builtin_prefetch(px + image.step);
+    }
     const uint32_t i = pts.scene_index[k];
     const float z = pts.z[k];
     const float range = pts.range[k];
@@ -151,7 +229,7 @@ void ColorizeImage(const Scene& scene, const Camera& camera, const Rigid3d& worl
         continue;
       }
     }
-    Candidate& c = (*out)[next++];
+    Candidate c;
     c.flags = 0;
     c.score = 0;
     c.point = scene.point_ids[i];
@@ -160,18 +238,18 @@ void ColorizeImage(const Scene& scene, const Camera& camera, const Rigid3d& worl
       c.flags |= kCandidateAtDepthEdge;
       ++s.at_edge;
     }
-    if (pts.u[k] < border || pts.v[k] < border || pts.u[k] > max_u || pts.v[k] > max_v) {
+    const float u = pts.u[k], v = pts.v[k];
+    if (u < border || v < border || u > max_u || v > max_v) {
       c.flags |= kCandidateNearBorder;
       ++s.near_border;
     }
-    float rgb[3];
-    image.SampleRgb(pts.u[k], pts.v[k], rgb);
-    for (int ch = 0; ch < 3; ++ch) c.rgb[ch] = RoundToByte(rgb[ch]);
-    c.u = pts.u[k];
-    c.v = pts.v[k];
+    SampleRgbFixedPoint(image, u, v, c.rgb);
+    c.u = u;
+    c.v = v;
     c.incidence_deg = FastAcos(cos_inc) * static_cast<float>(180.0 / M_PI);
     c.range_m = range;
     c.reprojection_px = reprojection_px;
+    (*out)[next++] = c;
   }
   out->resize(next);
   s.candidates = pts.size() - s.occluded;

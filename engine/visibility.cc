@@ -18,13 +18,18 @@ void VisibilityOptions::Validate() const {
   LIMNER_CHECK(border_px >= 0, "border_px must be >= 0");
 }
 
-DepthBuffer::DepthBuffer(int width, int height, const VisibilityOptions& options)
-    : options_(options),
-      cols_((width + options.cell_px - 1) / options.cell_px),
-      rows_((height + options.cell_px - 1) / options.cell_px),
-      inv_cell_(1.0f / options.cell_px),
-      depth_(static_cast<size_t>(cols_) * rows_, std::numeric_limits<float>::infinity()),
-      edge_(static_cast<size_t>(cols_) * rows_, 0) {}
+DepthBuffer::DepthBuffer(int width, int height, const VisibilityOptions& options) {
+  Reset(width, height, options);
+}
+
+void DepthBuffer::Reset(int width, int height, const VisibilityOptions& options) {
+  options_ = options;
+  cols_ = (width + options.cell_px - 1) / options.cell_px;
+  rows_ = (height + options.cell_px - 1) / options.cell_px;
+  inv_cell_ = 1.0f / options.cell_px;
+  depth_.assign(static_cast<size_t>(cols_) * rows_, std::numeric_limits<float>::infinity());
+  edge_.assign(depth_.size(), 0);
+}
 
 void DepthBuffer::Splat(const ProjectedPoints& pts) {
   const size_t n = pts.size();
@@ -52,10 +57,12 @@ void DepthBuffer::ComputeEdgeMask() {
   // Inverse depth is affine in the image for a plane, so its second
   // difference is ~0 on any flat surface however slanted, and large across
   // occlusion boundaries. Empty cells (sky, holes) count as infinitely far.
-  std::vector<float> w(depth_.size());
-  for (size_t i = 0; i < depth_.size(); ++i)
-    w[i] = std::isfinite(depth_[i]) ? 1.0f / depth_[i] : 0.0f;
-  std::vector<uint8_t> raw(depth_.size(), 0);
+  std::vector<float>& w = inverse_depth_;
+  w.resize(depth_.size());
+  // 1/inf is 0: empty cells need no test.
+  for (size_t i = 0; i < depth_.size(); ++i) w[i] = 1.0f / depth_[i];
+  std::vector<uint8_t>& raw = raw_;
+  raw.assign(depth_.size(), 0);
   auto threshold = [&](float z) {
     const float jump = options_.edge_jump_m + options_.edge_jump_rel * z;
     return jump / (z * (z + jump));  // |1/z - 1/(z+jump)|
@@ -74,11 +81,12 @@ void DepthBuffer::ComputeEdgeMask() {
   }
   const int r = options_.edge_dilate_cells;
   if (r == 0) {
-    edge_.swap(raw);
+    edge_ = raw;
     return;
   }
   // Separable dilation: rows then columns.
-  std::vector<uint8_t> tmp(raw.size(), 0);
+  std::vector<uint8_t>& tmp = dilated_;
+  tmp.assign(raw.size(), 0);
   for (int y = 0; y < rows_; ++y) {
     for (int x = 0; x < cols_; ++x) {
       if (!raw[y * cols_ + x]) continue;

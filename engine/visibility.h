@@ -44,7 +44,11 @@ struct ProjectedPoints {
 
 class DepthBuffer {
  public:
+  DepthBuffer() = default;
   DepthBuffer(int image_width, int image_height, const VisibilityOptions& options);
+  // Clears the buffer for a new view, keeping its allocations: a worker
+  // colors image after image, and fresh megabyte buffers cost page faults.
+  void Reset(int image_width, int image_height, const VisibilityOptions& options);
   void Splat(const ProjectedPoints& points);
   // Marks cells at depth discontinuities (second difference of inverse depth
   // above the jump threshold), dilated by edge_dilate_cells.
@@ -54,16 +58,19 @@ class DepthBuffer {
     return static_cast<int>(v * inv_cell_) * cols_ + static_cast<int>(u * inv_cell_);
   }
   float depth(int cell) const { return depth_[cell]; }
+  const float* depth_data() const { return depth_.data(); }
   bool edge(int cell) const { return edge_[cell] != 0; }
   int cols() const { return cols_; }
   int rows() const { return rows_; }
 
  private:
   VisibilityOptions options_;
-  int cols_, rows_;
-  float inv_cell_;
+  int cols_ = 0, rows_ = 0;
+  float inv_cell_ = 1;
   std::vector<float> depth_;
   std::vector<uint8_t> edge_;
+  std::vector<float> inverse_depth_;     // scratch of ComputeEdgeMask
+  std::vector<uint8_t> raw_, dilated_;  // scratch of ComputeEdgeMask
 };
 
 }  // namespace limner
