@@ -126,6 +126,13 @@ std::vector<AlignEvalRow> EvaluateAlignmentOnBundle(const std::string& dir,
       start = PerturbCameraPose(ref->second,
                                 random_unit() * options.perturb_rotation_deg * M_PI / 180.0,
                                 random_unit() * options.perturb_translation_m);
+    } else if (row.has_reference && options.rpy_start) {
+      const double k = M_PI / 180.0;
+      const Eigen::Quaterniond d(
+          Eigen::AngleAxisd(options.roll_deg * k, Eigen::Vector3d::UnitZ()) *
+          Eigen::AngleAxisd(options.pitch_deg * k, Eigen::Vector3d::UnitX()) *
+          Eigen::AngleAxisd(options.yaw_deg * k, Eigen::Vector3d::UnitY()));
+      start = Rigid3d(ref->second.rotation * d, ref->second.translation);
     }
     Scene scene;
     SceneOptions so;
@@ -162,11 +169,19 @@ std::vector<AlignEvalRow> EvaluateAlignmentOnBundle(const std::string& dir,
            << " -> " << row.disp_after_px << " px | reproj " << r.reprojection_error_px << " score "
            << r.score_before << " -> " << r.score_after << " edges " << r.edge_points << " (d "
            << r.depth_edge_points << ", i " << r.intensity_edge_points << ") img_edges "
-           << r.image_edge_pixels << " inl " << r.inlier_fraction << " nid " << r.nid_before << " -> " << r.nid_after << " cond "
-           << std::setprecision(6) << r.condition << std::setprecision(1) << " | " << r.time_ms
-           << " ms (edges " << r.time_edges_ms << ", search " << r.time_search_ms << ", refine "
-           << r.time_refine_ms << ", nid " << r.time_nid_ms << "/" << r.nid_evaluations << ") scene " << scene.size()
-           << (r.reason.empty() ? "" : " | " + r.reason) << "\n";
+           << r.image_edge_pixels << " inl " << r.inlier_fraction << " nid " << r.nid_before
+           << " -> " << r.nid_after << " cond " << std::setprecision(6) << r.condition
+           << std::setprecision(1) << " | " << r.time_ms << " ms (edges " << r.time_edges_ms
+           << ", search " << r.time_search_ms << ", refine " << r.time_refine_ms << ", nid "
+           << r.time_nid_ms << "/" << r.nid_evaluations << ") scene " << scene.size()
+           << (r.reason.empty() ? "" : " | " + r.reason);
+      if (row.has_reference) {
+        *log << std::setprecision(3) << " | stages";
+        for (const auto& [stage, pose] : r.stage_poses)
+          *log << " " << stage << " " << RotationDistanceDeg(pose.rotation, ref->second.rotation)
+               << "/" << (pose.translation - ref->second.translation).norm();
+      }
+      *log << "\n";
       log->flush();
     }
     rows.push_back(row);

@@ -28,6 +28,12 @@ struct AlignEvalOptions {
   // Replace each coarse pose by the reference perturbed by this much (random
   // axis, fixed magnitude) when > 0: the "starts of 5 deg / 30 cm" test.
   double perturb_rotation_deg = 0, perturb_translation_m = 0;
+  // When set (and no perturb_* is): the reference rotated in the camera
+  // frame by roll (about the optical axis z), pitch (about x) and yaw (about
+  // y), in degrees, composed R = Rz(roll) Rx(pitch) Ry(yaw), translation
+  // unchanged: OpenCalib's "3/3/3 degrees" test start.
+  bool rpy_start = false;
+  double roll_deg = 0, pitch_deg = 0, yaw_deg = 0;
   int max_images = 0;  // 0 = all
   unsigned seed = 1;
   std::string debug_dir;  // when set: PNG overlays of LiDAR edges on image edges

@@ -379,7 +379,6 @@ std::vector<Seed> CoarseSearch(const EdgeSet& edges, const Pose& T0, const Camer
   return seeds;
 }
 
-
 // NID of the scene seen from T on one level, with samples collected at T.
 struct NidContext {
   const Scene* scene;
@@ -394,6 +393,61 @@ double NidAt(NidContext* ctx, const NidSamples& s, const Pose& T, int level) {
   return EvaluateNid(s, *ctx->camera, T.R.cast<float>(), T.t.cast<float>(),
                      ctx->pyramid->level(level))
       .nid;
+}
+
+// Samples linearized at `base`, for the polish where the pose stays close.
+struct NidLinearSet {
+  NidLinearSamples lin;
+  Pose base;
+};
+
+NidLinearSet Linearize(const NidContext& ctx, const NidSamples& s, const Pose& base) {
+  NidLinearSet set;
+  set.base = base;
+  PrepareNidSamples(s, *ctx.camera, base.R.cast<float>(), base.t.cast<float>(), &set.lin);
+  return set;
+}
+
+double NidAt(NidContext* ctx, const NidLinearSet& set, const Pose& T, int level) {
+  ++ctx->evaluations;
+  const Eigen::Matrix3d dR = T.R * set.base.R.transpose();
+  const Eigen::Vector3d dt = T.t - dR * set.base.t;
+  return EvaluateNidLinear(set.lin, dR.cast<float>(), dt.cast<float>(), ctx->pyramid->level(level))
+      .nid;
+}
+
+// Median image displacement (px) of the samples between poses A and B.
+double SampleDisplacement(const NidLinearSamples& lin, const Pose& A, const Pose& B) {
+  std::vector<double> d;
+  const Eigen::Matrix3d dR = B.R * A.R.transpose();
+  const Eigen::Vector3d dt = B.t - dR * A.t;
+  for (size_t k = 0; k < lin.size(); k += 5) {
+    // lin.pc is at its base; A and B are both close to it, so the shift
+    // between A and B of a base point is what the projection Jacobian gives.
+    const Eigen::Vector3d pa = lin.pc[k].cast<double>();
+    const Eigen::Vector3d pb = dR * pa + dt;
+    if (!(pb.z() > 1e-3)) continue;
+    const double dx = pb.x() / pb.z() - pa.x() / pa.z(), dy = pb.y() / pb.z() - pa.y() / pa.z();
+    const Eigen::Vector4f& J = lin.J[k];
+    d.push_back(std::hypot(J[0] * dx + J[1] * dy, J[2] * dx + J[3] * dy));
+  }
+  if (d.empty()) return 0;
+  std::nth_element(d.begin(), d.begin() + d.size() / 2, d.end());
+  return d[d.size() / 2];
+}
+
+// Every `step`-th sample, for the cheap coarse stages.
+NidSamples Subsample(const NidSamples& s, size_t max_points) {
+  if (s.size() <= max_points) return s;
+  NidSamples out;
+  const double step = static_cast<double>(s.size()) / max_points;
+  for (size_t k = 0; k < max_points; ++k) {
+    const size_t i = static_cast<size_t>(k * step);
+    out.local.push_back(s.local[i]);
+    out.bin.push_back(s.bin[i]);
+    out.frac.push_back(s.frac[i]);
+  }
+  return out;
 }
 
 NidSamples Collect(NidContext* ctx, const Pose& T, size_t max_points) {
@@ -424,7 +478,8 @@ struct NidSearchSetup {
 
 // Hooke-Jeeves pattern search of the NID over the left perturbation of T0
 // (rotation in degrees, translation in unit_m per degree).
-Pose NidSearch(NidContext* ctx, const NidSamples& s, const Pose& T0, const NidSearchSetup& st,
+template <typename SampleSet>
+Pose NidSearch(NidContext* ctx, const SampleSet& s, const Pose& T0, const NidSearchSetup& st,
                double* best_nid) {
   const int dims = st.translation ? 6 : 3;
   auto pose_of = [&](const Eigen::Matrix<double, 6, 1>& x) {
@@ -555,63 +610,81 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
     return reject("too few edges: " + std::to_string(result.edge_points));
 
   // Coarse search over rotation at the coarsest level, then each seed is
-  // refined there and the best one goes on.
+  // refined there (rotation only: a translation error of the start is
+  // mostly absorbed by rotation at this resolution).
   const auto t_search = Clock::now();
   const int levels = pyramid.num_levels();
   const int coarse_level = StageLevel(options.gate_coarse_px, levels);
   std::vector<Seed> seeds = CoarseSearch(e0, start, camera, pyramid.level(coarse_level),
                                          1.5 * options.gate_coarse_px, options);
   result.seeds_tried = static_cast<int>(seeds.size());
-  result.time_search_ms = MsSince(t_search);
-
-  const auto t_refine = Clock::now();
+  auto record = [&](const char* stage, const Pose& P) {
+    result.stage_poses.emplace_back(stage, ToWorldFromCamera(P, scene.origin));
+  };
   Pose best = start;
   double best_cost = std::numeric_limits<double>::infinity();
   std::vector<Pose> candidates;
-  for (const Seed& s : seeds) {
-    const double xi[6] = {s.rotvec[0], s.rotvec[1], s.rotvec[2], 0, 0, 0};
-    const Pose seeded = Apply(xi, start);
+  for (const Seed& sd : seeds) {
+    const double xi[6] = {sd.rotvec[0], sd.rotvec[1], sd.rotvec[2], 0, 0, 0};
     RefineSetup rs;
     rs.rotation_only = true;
-    const RefineOut r =
-        Refine(e0, seeded, camera, *fields[coarse_level], options.gate_coarse_px, options, rs);
+    const RefineOut r = Refine(e0, Apply(xi, start), camera, *fields[coarse_level],
+                               options.gate_coarse_px, options, rs);
     candidates.push_back(r.pose);
     if (r.final_cost < best_cost) best_cost = r.final_cost, best = r.pose;
   }
-  // With intensity, the photometric score picks among the seeds (and the
-  // start) and moves the best one on a blurred level, rotation and translation.
+  record("seed", best);
+  result.time_search_ms = MsSince(t_search);
+
+  // With intensity, the photometric score on a blurred level picks among the
+  // seeds and the start and moves the best one, rotation only for the same
+  // reason as above.
   const auto t_nid_coarse = Clock::now();
+  const int lc = std::min(2, nid_pyr.num_levels() - 1);
+  const int l1 = std::min(1, nid_pyr.num_levels() - 1);
+  NidSearchSetup bounds;
+  bounds.unit_m = unit_m;
+  bounds.start = &start;
+  bounds.max_rot_deg = 1.5 * options.search_rotation_deg + 0.5;
+  bounds.max_centre_m = 1.5 * options.search_translation_m + 0.05;
   if (use_nid) {
-    const int lc = std::min(2, nid_pyr.num_levels() - 1);
-    const NidSamples sc = Collect(&ctx, start, options.nid_coarse_samples);
+    const NidSamples sc = Subsample(s0, options.nid_coarse_samples);
     double best_nid = NidAt(&ctx, sc, start, lc);
     best = start;
     for (const Pose& c : candidates) {
       const double v = NidAt(&ctx, sc, c, lc);
       if (v < best_nid) best_nid = v, best = c;
     }
-    NidSearchSetup st;
+    NidSearchSetup st = bounds;
     st.level = lc;
-    st.step = 1.0, st.min_step = 0.2;
-    st.unit_m = unit_m;
-    st.start = &start;
-    st.max_rot_deg = 1.5 * options.search_rotation_deg + 0.5;
-    st.max_centre_m = 1.5 * options.search_translation_m + 0.05;
-    st.max_evaluations = 250;
+    st.translation = false;
+    st.step = 1.0, st.min_step = 0.1;
+    st.max_evaluations = 150;
     best = NidSearch(&ctx, sc, best, st, &best_nid);
+    record("nidc", best);
   }
   result.time_nid_ms += MsSince(t_nid_coarse);
 
-  // Coarse to fine with shrinking gates, re-culling at every round.
+  // Coarse to fine with shrinking gates. The LiDAR edges are re-extracted
+  // (re-culled) only when the pose has moved enough to change them.
+  const auto t_refine = Clock::now();
   const double gates[3] = {options.gate_coarse_px, options.gate_mid_px, options.gate_fine_px};
   Pose T = best;
   const Eigen::Vector3d c_start = -start.R.transpose() * start.t;
   RefineOut last;
-  EdgeSet edges;
+  EdgeSet edges = e0;
+  Pose extracted_at = start;
+  // Extraction is the costliest step; a move below ~0.3 deg changes few edges.
+  auto update_edges = [&](const Pose& P) {
+    if (RotationDeg(P, extracted_at) > 0.3 || CentreDistance(P, extracted_at) > 0.05) {
+      edges = Extract(scene, camera, P, lo);
+      extracted_at = P;
+    }
+  };
   for (int stage = 0; stage < 3; ++stage) {
     const int level = StageLevel(gates[stage], levels);
     for (int it = 0; it < options.outer_iterations; ++it) {
-      edges = Extract(scene, camera, T, lo);
+      update_edges(T);
       if (static_cast<int>(edges.size()) < options.min_edge_points) break;
       RefineSetup rs;
       rs.rotation_only = stage == 0;
@@ -620,37 +693,73 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
       last = Refine(edges, T, camera, *fields[level], gates[stage], options, rs);
       const double drot = RotationDeg(last.pose, T), dpos = CentreDistance(last.pose, T);
       T = last.pose;
-      if (drot < 0.005 && dpos < 0.001) break;
+      if (drot < 0.05 && dpos < 0.005) break;
     }
+    record(stage == 0 ? "e0" : stage == 1 ? "e1" : "e2", T);
   }
-  // Photometric polish: from the better of the edge result and the coarse
-  // pose, on the half and then the full resolution level.
+  result.time_refine_ms = MsSince(t_refine);
+
+  // Photometric polish, which is more accurate than the edges (it uses every
+  // visible point, and edges carry the half-spacing offset of the boundary
+  // points): from whichever of the start, the photometric search and the
+  // edge result has the lowest NID, on the half and then the full level,
+  // with the samples linearized around the edge result.
   const auto t_nid_fine = Clock::now();
+  bool ambiguous = false;
+  std::string ambiguity;
   if (use_nid) {
-    const Pose T_edge = T;
-    NidSamples sf = Collect(&ctx, T_edge, options.nid_coarse_samples);
-    const int l1 = std::min(1, nid_pyr.num_levels() - 1);
-    double v;
-    if (NidAt(&ctx, sf, best, l1) < NidAt(&ctx, sf, T_edge, l1)) T = best;
-    NidSearchSetup st;
-    st.unit_m = unit_m;
-    st.start = &start;
-    st.max_rot_deg = 1.5 * options.search_rotation_deg + 0.5;
-    st.max_centre_m = 1.5 * options.search_translation_m + 0.05;
+    const NidSamples sf = Collect(&ctx, T, options.nid_samples);
+    const NidLinearSet fine = Linearize(ctx, Subsample(sf, options.nid_fine_samples), T);
+    const NidLinearSet half = Linearize(ctx, Subsample(sf, options.nid_coarse_samples), T);
+    // Multi-start: every basin found so far is polished on the half level
+    // and the lowest NID wins; a distinct basin scoring almost as well makes
+    // the result ambiguous.
+    std::vector<Pose> starts = candidates;
+    starts.push_back(start);
+    starts.push_back(best);
+    starts.push_back(T);
+    NidSearchSetup st = bounds;
     st.level = l1;
     st.step = 0.25, st.min_step = 0.04;
-    st.max_evaluations = 250;
-    T = NidSearch(&ctx, sf, T, st, &v);
-    sf = Collect(&ctx, T, options.nid_samples);
+    st.max_evaluations = 120;
+    std::vector<std::pair<double, Pose>> polished;
+    for (const Pose& c : starts) {
+      bool dup = false;
+      for (const auto& q : polished) dup |= RotationDeg(q.second, c) < 0.05;
+      if (dup) continue;
+      double vc;
+      const Pose P = NidSearch(&ctx, half, c, st, &vc);
+      polished.emplace_back(vc, P);
+    }
+    std::sort(polished.begin(), polished.end(),
+              [](const auto& x, const auto& y) { return x.first < y.first; });
+    double v = polished[0].first;
+    T = polished[0].second;
+    for (size_t k = 1; k < polished.size(); ++k) {
+      // Apart in the image, not in parameters: rotation and translation
+      // trade off along a shallow valley of one basin.
+      const double dpx = SampleDisplacement(half.lin, T, polished[k].second);
+      if (dpx > options.ambiguity_px && polished[k].first - v < options.ambiguity_nid) {
+        ambiguous = true;
+        std::ostringstream m;
+        m << "ambiguous: two poses " << dpx << " px apart score NID " << v << " and "
+          << polished[k].first;
+        ambiguity = m.str();
+        break;
+      }
+    }
+    record("nidm", T);
     st.level = 0;
-    st.step = 0.04, st.min_step = 0.004;
-    T = NidSearch(&ctx, sf, T, st, &v);
+    st.step = 0.04, st.min_step = 0.005;
+    st.max_evaluations = 300;
+    T = NidSearch(&ctx, fine, T, st, &v);
+    record("nidf", T);
   }
   result.time_nid_ms += MsSince(t_nid_fine);
   result.nid_evaluations = ctx.evaluations;
-  result.time_refine_ms = MsSince(t_refine) - result.time_nid_ms;
 
-  const EdgeSet e_final = Extract(scene, camera, T, lo);
+  update_edges(T);
+  const EdgeSet& e_final = edges;
   const ChamferStats after = Chamfer(e_final, T, camera, full, kScoreClip, options.inlier_gate_px);
   result.score_after = after.mean_clipped;
   result.inlier_fraction = after.inlier_fraction;
@@ -687,9 +796,19 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
       return reject(s.str());
     }
   }
+  if (ambiguous) return reject(ambiguity);
+  if (!(result.inlier_fraction >= options.min_inlier_fraction)) {
+    std::ostringstream m;
+    m << "too few edge points on image edges at the refined pose: " << result.inlier_fraction;
+    return reject(m.str());
+  }
   if (static_cast<int>(e_final.size()) < options.min_edge_points)
     return reject("too few edges at the refined pose: " + std::to_string(e_final.size()));
-  if (!(result.score_after <= result.score_before * (1 + 1e-3) + 1e-6)) {
+  // A move of under ~1 px re-extracts nearly the same edges, so their score
+  // only differs by which boundary points were picked: noise, not evidence.
+  const bool tiny_move = RotationDeg(T, start) < 0.06 && CentreDistance(T, start) < 0.01;
+  const double score_tol = tiny_move ? 0.05 : 1e-3;
+  if (!(result.score_after <= result.score_before * (1 + score_tol) + 1e-6)) {
     std::ostringstream s;
     s << "cost did not improve: " << result.score_before << " -> " << result.score_after;
     return reject(s.str());

@@ -4,6 +4,8 @@
 #pragma once
 
 #include <string>
+#include <utility>
+#include <vector>
 
 #include "engine/core/camera.h"
 #include "engine/core/rigid3.h"
@@ -39,7 +41,15 @@ struct AlignOptions {
   // only if its NID is lower than the start's by min_nid_gain.
   int min_nid_samples = 2000;
   int nid_samples = 40000, nid_coarse_samples = 12000;
+  int nid_fine_samples = 20000;  // the full-resolution polish (most evaluations)
   double min_nid_gain = 0.002;
+  // Multi-start agreement: rejected when another basin, this far away in
+  // the image (median sample displacement), scores a photometric NID within
+  // ambiguity_nid of the best.
+  double ambiguity_px = 8.0, ambiguity_nid = 0.002;
+  // At least this fraction of the LiDAR edge points within inlier_gate_px
+  // of an image edge at the end.
+  double min_inlier_fraction = 0.3;
   void Validate() const;
 };
 
@@ -57,6 +67,8 @@ struct AlignResult {
   int seeds_tried = 0;
   double nid_before = 1, nid_after = 1;  // photometric score at start and end (lower is better)
   int nid_samples = 0, nid_evaluations = 0;
+  // The pose after each stage ("search", "edges", "nid", ...), for diagnosis.
+  std::vector<std::pair<std::string, Rigid3d>> stage_poses;
   double time_ms = 0;
   double time_edges_ms = 0, time_search_ms = 0, time_refine_ms = 0, time_nid_ms = 0;
 };

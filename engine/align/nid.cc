@@ -68,7 +68,8 @@ void CollectNidSamples(const Scene& scene, const Camera& camera, const Eigen::Ma
   const int W = camera.width, H = camera.height;
   const float inv_cell = 1.0f / o.cell_px;
   const int cols = (W + o.cell_px - 1) / o.cell_px, rows = (H + o.cell_px - 1) / o.cell_px;
-  const float splat_k = o.splat_scale * static_cast<float>(0.5 * (camera.fx + camera.fy)) * inv_cell;
+  const float splat_k =
+      o.splat_scale * static_cast<float>(0.5 * (camera.fx + camera.fy)) * inv_cell;
   struct P {
     float u, v, z;
     uint32_t index;
@@ -83,11 +84,12 @@ void CollectNidSamples(const Scene& scene, const Camera& camera, const Eigen::Ma
     if (!(uv[0] >= o.border_px && uv[1] >= o.border_px && uv[0] <= W - 1 - o.border_px &&
           uv[1] <= H - 1 - o.border_px))
       continue;
-    const int r = static_cast<int>(
-        std::min<float>(o.max_splat_cells, splat_k * scene.spacing[i] / pc.z()));
+    const int r =
+        static_cast<int>(std::min<float>(o.max_splat_cells, splat_k * scene.spacing[i] / pc.z()));
     pts.push_back({uv[0], uv[1], pc.z(), static_cast<uint32_t>(i), r});
   }
-  std::vector<float> depth(static_cast<size_t>(cols) * rows, std::numeric_limits<float>::infinity());
+  std::vector<float> depth(static_cast<size_t>(cols) * rows,
+                           std::numeric_limits<float>::infinity());
   for (const P& p : pts) {
     const int cx = static_cast<int>(p.u * inv_cell), cy = static_cast<int>(p.v * inv_cell);
     const int x0 = std::max(0, cx - p.r), x1 = std::min(cols - 1, cx + p.r);
@@ -100,7 +102,8 @@ void CollectNidSamples(const Scene& scene, const Camera& camera, const Eigen::Ma
   std::vector<uint32_t> vis;
   vis.reserve(pts.size());
   for (const P& p : pts) {
-    const size_t c = static_cast<size_t>(p.v * inv_cell) * cols + static_cast<size_t>(p.u * inv_cell);
+    const size_t c =
+        static_cast<size_t>(p.v * inv_cell) * cols + static_cast<size_t>(p.u * inv_cell);
     if (p.z > depth[c] + o.occlusion_tol_m + o.occlusion_tol_rel * p.z) continue;
     vis.push_back(p.index);
   }
@@ -140,53 +143,109 @@ void CollectNidSamples(const Scene& scene, const Camera& camera, const Eigen::Ma
   }
 }
 
-NidValue EvaluateNid(const NidSamples& s, const Camera& camera, const Eigen::Matrix3f& R,
-                     const Eigen::Vector3f& t, const NidImagePyramid::Level& level) {
-  NidValue out;
+namespace {
+
+// Soft-binned joint histogram of LiDAR bins vs image bins, and its NID.
+struct JointHistogram {
   double joint[kNidBins + 1][kNidBins + 1] = {};
-  const float inv_s = 1.0f / level.scale;
-  const float max_c = level.width - 1.001f, max_r = level.height - 1.001f;
-  const int W = level.width;
   size_t used = 0;
-  for (size_t k = 0; k < s.size(); ++k) {
-    const Eigen::Vector3f pc = R * s.local[k] + t;
-    float uv[2];
-    if (!camera.Project(pc.data(), uv)) continue;
-    const float c = (uv[0] + 0.5f) * inv_s - 0.5f, r = (uv[1] + 0.5f) * inv_s - 0.5f;
-    if (!(c >= 0 && r >= 0 && c <= max_c && r <= max_r)) continue;
+
+  // Adds one sample at level pixel (c, r), which must be inside the level.
+  void Add(const NidImagePyramid::Level& level, float c, float r, int li, float lf) {
     const int x0 = static_cast<int>(c), y0 = static_cast<int>(r);
     const float fx = c - x0, fy = r - y0;
-    const float* a = &level.bins[static_cast<size_t>(y0) * W + x0];
-    const float* b = a + W;
+    const float* a = &level.bins[static_cast<size_t>(y0) * level.width + x0];
+    const float* b = a + level.width;
     const float g = (1 - fy) * ((1 - fx) * a[0] + fx * a[1]) + fy * ((1 - fx) * b[0] + fx * b[1]);
     const int gi = std::min(kNidBins - 2, static_cast<int>(g));
     const float gf = std::min(1.0f, g - gi);
-    const int li = s.bin[k];
-    const float lf = s.frac[k];
     joint[li][gi] += (1 - lf) * (1 - gf);
     joint[li][gi + 1] += (1 - lf) * gf;
     joint[li + 1][gi] += lf * (1 - gf);
     joint[li + 1][gi + 1] += lf * gf;
     ++used;
   }
-  out.used = used;
-  if (used < 16) return out;
-  const double n = static_cast<double>(used);
-  double hx = 0, hy = 0, hxy = 0;
-  double mx[kNidBins + 1] = {}, my[kNidBins + 1] = {};
-  for (int i = 0; i <= kNidBins; ++i)
-    for (int j = 0; j <= kNidBins; ++j) {
-      const double p = joint[i][j] / n;
-      mx[i] += p;
-      my[j] += p;
-      if (p > 0) hxy -= p * std::log(p);
+
+  NidValue Value() const {
+    NidValue out;
+    out.used = used;
+    if (used < 16) return out;
+    const double n = static_cast<double>(used);
+    double hx = 0, hy = 0, hxy = 0;
+    double mx[kNidBins + 1] = {}, my[kNidBins + 1] = {};
+    for (int i = 0; i <= kNidBins; ++i)
+      for (int j = 0; j <= kNidBins; ++j) {
+        const double p = joint[i][j] / n;
+        mx[i] += p;
+        my[j] += p;
+        if (p > 0) hxy -= p * std::log(p);
+      }
+    for (int i = 0; i <= kNidBins; ++i) {
+      if (mx[i] > 0) hx -= mx[i] * std::log(mx[i]);
+      if (my[i] > 0) hy -= my[i] * std::log(my[i]);
     }
-  for (int i = 0; i <= kNidBins; ++i) {
-    if (mx[i] > 0) hx -= mx[i] * std::log(mx[i]);
-    if (my[i] > 0) hy -= my[i] * std::log(my[i]);
+    out.nid = hxy > 0 ? 2.0 - (hx + hy) / hxy : 1.0;
+    return out;
   }
-  out.nid = hxy > 0 ? 2.0 - (hx + hy) / hxy : 1.0;
-  return out;
+};
+
+}  // namespace
+
+NidValue EvaluateNid(const NidSamples& s, const Camera& camera, const Eigen::Matrix3f& R,
+                     const Eigen::Vector3f& t, const NidImagePyramid::Level& level) {
+  JointHistogram h;
+  const float inv_s = 1.0f / level.scale;
+  const float max_c = level.width - 1.001f, max_r = level.height - 1.001f;
+  for (size_t k = 0; k < s.size(); ++k) {
+    const Eigen::Vector3f pc = R * s.local[k] + t;
+    float uv[2];
+    if (!camera.Project(pc.data(), uv)) continue;
+    const float c = (uv[0] + 0.5f) * inv_s - 0.5f, r = (uv[1] + 0.5f) * inv_s - 0.5f;
+    if (!(c >= 0 && r >= 0 && c <= max_c && r <= max_r)) continue;
+    h.Add(level, c, r, s.bin[k], s.frac[k]);
+  }
+  return h.Value();
+}
+
+void PrepareNidSamples(const NidSamples& s, const Camera& camera, const Eigen::Matrix3f& R,
+                       const Eigen::Vector3f& t, NidLinearSamples* out) {
+  *out = NidLinearSamples();
+  out->pc.reserve(s.size());
+  const float h = 1e-3f;  // normalized coordinates: ~1 px at f = 1000
+  for (size_t k = 0; k < s.size(); ++k) {
+    const Eigen::Vector3f pc = R * s.local[k] + t;
+    float uv[2], ux[2], uy[2];
+    if (!camera.Project(pc.data(), uv)) continue;
+    const float x = pc.x() / pc.z(), y = pc.y() / pc.z();
+    const float px[3] = {x + h, y, 1}, py[3] = {x, y + h, 1};
+    if (!camera.Project(px, ux) || !camera.Project(py, uy)) continue;
+    out->pc.push_back(pc);
+    out->xn.emplace_back(x, y);
+    out->uv.emplace_back(uv[0], uv[1]);
+    out->J.emplace_back((ux[0] - uv[0]) / h, (uy[0] - uv[0]) / h, (ux[1] - uv[1]) / h,
+                        (uy[1] - uv[1]) / h);
+    out->bin.push_back(s.bin[k]);
+    out->frac.push_back(s.frac[k]);
+  }
+}
+
+NidValue EvaluateNidLinear(const NidLinearSamples& s, const Eigen::Matrix3f& dR,
+                           const Eigen::Vector3f& dt, const NidImagePyramid::Level& level) {
+  JointHistogram h;
+  const float inv_s = 1.0f / level.scale;
+  const float max_c = level.width - 1.001f, max_r = level.height - 1.001f;
+  for (size_t k = 0; k < s.size(); ++k) {
+    const Eigen::Vector3f pc = dR * s.pc[k] + dt;
+    if (!(pc.z() > 1e-3f)) continue;
+    const float dx = pc.x() / pc.z() - s.xn[k].x(), dy = pc.y() / pc.z() - s.xn[k].y();
+    const Eigen::Vector4f& J = s.J[k];
+    const float u = s.uv[k].x() + J[0] * dx + J[1] * dy;
+    const float v = s.uv[k].y() + J[2] * dx + J[3] * dy;
+    const float c = (u + 0.5f) * inv_s - 0.5f, r = (v + 0.5f) * inv_s - 0.5f;
+    if (!(c >= 0 && r >= 0 && c <= max_c && r <= max_r)) continue;
+    h.Add(level, c, r, s.bin[k], s.frac[k]);
+  }
+  return h.Value();
 }
 
 }  // namespace limner

@@ -3,7 +3,7 @@
 // Stage times are reported as counters.
 //
 // Development driver: `align_benchmark --bundle DIR [--perturb DEG M]
-// [--max-images N]` runs AlignImage on every image of a session bundle and
+// [--rpy ROLL PITCH YAW] [--max-images N]` runs AlignImage on every image of a session bundle and
 // prints per-image errors against DIR/ground_truth/reference_poses.txt.
 #include <benchmark/benchmark.h>
 
@@ -25,7 +25,8 @@ namespace {
 const SyntheticAlignScene& Fixture() {
   static const SyntheticAlignScene* s = [] {
     SyntheticAlignOptions o;
-    o.width = 1280, o.height = 1024, o.focal = 1000, o.points = 500000;
+    o.width = 1280, o.height = 1024, o.focal = 1000;
+    o.points = 260000;  // the generator over-fills: this gives a ~500 k-point scene
     return new SyntheticAlignScene(MakeSyntheticAlignScene(o));
   }();
   return *s;
@@ -37,16 +38,19 @@ void BM_AlignImage(benchmark::State& state) {
       s.world_from_camera, Eigen::Vector3d(1.0, -0.8, 0.9).normalized() * (3.0 * M_PI / 180),
       Eigen::Vector3d(0.08, -0.06, 0.1));
   AlignResult r;
-  double edges = 0, search = 0, refine = 0;
+  double edges = 0, search = 0, refine = 0, nid = 0, total = 0;
   for (auto _ : state) {
     r = AlignImage(s.scene, s.camera, start, s.view(), AlignOptions());
     edges += r.time_edges_ms, search += r.time_search_ms, refine += r.time_refine_ms;
+    nid += r.time_nid_ms, total += r.time_ms;
   }
   const double n = static_cast<double>(state.iterations());
   state.counters["scene_points"] = static_cast<double>(s.scene.size());
   state.counters["edges_ms"] = edges / n;
   state.counters["search_ms"] = search / n;
   state.counters["refine_ms"] = refine / n;
+  state.counters["nid_ms"] = nid / n;
+  state.counters["total_ms"] = total / n;
   state.counters["edge_points"] = r.edge_points;
   state.counters["refined"] = r.status == "refined";
   state.counters["rot_err_deg"] =
@@ -67,6 +71,11 @@ int RunBundle(int argc, char** argv) {
     } else if (a == "--perturb" && i + 2 < argc) {
       o.perturb_rotation_deg = std::atof(argv[++i]);
       o.perturb_translation_m = std::atof(argv[++i]);
+    } else if (a == "--rpy" && i + 3 < argc) {
+      o.rpy_start = true;
+      o.roll_deg = std::atof(argv[++i]);
+      o.pitch_deg = std::atof(argv[++i]);
+      o.yaw_deg = std::atof(argv[++i]);
     } else if (a == "--max-images" && i + 1 < argc) {
       o.max_images = std::atoi(argv[++i]);
     } else if (a == "--debug" && i + 1 < argc) {

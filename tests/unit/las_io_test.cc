@@ -170,6 +170,10 @@ struct LasCase {
   int extra_bytes;
 };
 
+void PrintTo(const LasCase& c, std::ostream* os) {
+  *os << "LAS 1." << c.minor << " format " << c.format << " extra bytes " << c.extra_bytes;
+}
+
 class LasRoundTrip : public ::testing::TestWithParam<LasCase> {};
 
 TEST_P(LasRoundTrip, ReadsEveryPointExactly) {

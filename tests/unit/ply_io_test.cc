@@ -168,6 +168,11 @@ struct MapCase {
   bool intensity;
 };
 
+// Readable parameters in test logs (gtest prints raw bytes otherwise).
+void PrintTo(const MapCase& c, std::ostream* os) {
+  *os << c.format << " " << c.coord_type << (c.intensity ? " +intensity" : "");
+}
+
 std::string CaseName(const ::testing::TestParamInfo<MapCase>& info) {
   return info.param.format + "_" + info.param.coord_type +
          (info.param.intensity ? "_intensity" : "_plain");
