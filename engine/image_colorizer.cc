@@ -42,7 +42,7 @@ inline void SampleRgbFixedPoint(const ImageView& image, float u, float v, uint8_
 template <bool kRational>
 size_t ProjectPolynomial(const Scene& scene, const Camera& camera,
                          const Rigid3d& world_from_camera, const VisibilityOptions& options,
-                         ProjectedPoints* out) {
+                         ProjectedPoints* out, DepthBuffer* zbuf) {
   const float fx = camera.fx, fy = camera.fy, cx = camera.cx, cy = camera.cy;
   const float k1 = camera.dist[0], k2 = camera.dist[1], p1 = camera.dist[2],
               p2 = camera.dist[3], k3 = camera.dist[4], k4 = camera.dist[5],
@@ -104,6 +104,7 @@ size_t ProjectPolynomial(const Scene& scene, const Camera& camera,
       out->u[m] = bu[j], out->v[m] = bv[j], out->z[m] = bz[j], out->splat_px[m] = bs[j];
       out->range[m] = br[j], out->cos_incidence[m] = bc[j];
       out->scene_index[m] = static_cast<uint32_t>(base + j);
+      if (zbuf) zbuf->SplatPoint(bu[j], bv[j], bz[j], bs[j]);
       ++m;
     }
   }
@@ -118,7 +119,7 @@ struct GenericProjector {
 template <typename Projector>
 size_t ProjectWith(const Projector& project, const Scene& scene, const Camera& camera,
                    const Rigid3d& world_from_camera, const VisibilityOptions& options,
-                   ProjectedPoints* out) {
+                   ProjectedPoints* out, DepthBuffer* zbuf) {
   const size_t n = scene.size();
   size_t m = 0;
   const Rigid3d camera_from_world = world_from_camera.Inverse();
@@ -147,6 +148,7 @@ size_t ProjectWith(const Projector& project, const Scene& scene, const Camera& c
     out->cos_incidence[m] =
         std::min(1.0f, std::fabs(normals[i].dot(ray)) / std::max(range, 1e-6f));
     out->scene_index[m] = static_cast<uint32_t>(i);
+    if (zbuf) zbuf->SplatPoint(uv[0], uv[1], pc.z(), out->splat_px[m]);
     ++m;
   }
   return m;
@@ -155,17 +157,19 @@ size_t ProjectWith(const Projector& project, const Scene& scene, const Camera& c
 }  // namespace
 
 void ProjectScene(const Scene& scene, const Camera& camera, const Rigid3d& world_from_camera,
-                  const VisibilityOptions& options, ProjectedPoints* out) {
+                  const VisibilityOptions& options, ProjectedPoints* out,
+                  DepthBuffer* splat_into) {
   const size_t n = scene.size();
   // Sized once and trimmed at the end: push_back's checks cost more than the math.
   out->u.resize(n), out->v.resize(n), out->z.resize(n), out->splat_px.resize(n);
   out->range.resize(n), out->cos_incidence.resize(n), out->scene_index.resize(n);
   const size_t m =
       camera.model == DistortionModel::kEquidistant
-          ? ProjectWith(GenericProjector{camera}, scene, camera, world_from_camera, options, out)
+          ? ProjectWith(GenericProjector{camera}, scene, camera, world_from_camera, options, out,
+                        splat_into)
       : camera.dist[5] != 0 || camera.dist[6] != 0 || camera.dist[7] != 0
-          ? ProjectPolynomial<true>(scene, camera, world_from_camera, options, out)
-          : ProjectPolynomial<false>(scene, camera, world_from_camera, options, out);
+          ? ProjectPolynomial<true>(scene, camera, world_from_camera, options, out, splat_into)
+          : ProjectPolynomial<false>(scene, camera, world_from_camera, options, out, splat_into);
   out->u.resize(m), out->v.resize(m), out->z.resize(m), out->splat_px.resize(m);
   out->range.resize(m), out->cos_incidence.resize(m), out->scene_index.resize(m);
 }
@@ -180,11 +184,9 @@ void ColorizeImage(const Scene& scene, const Camera& camera, const Rigid3d& worl
   const VisibilityOptions& vis = options.visibility;
   // Reused per thread: a scene job runs image after image on the same worker.
   thread_local ProjectedPoints pts;
-  ProjectScene(scene, camera, world_from_camera, vis, &pts);
-
   thread_local DepthBuffer zbuf;
   zbuf.Reset(camera.width, camera.height, vis);
-  zbuf.Splat(pts);
+  ProjectScene(scene, camera, world_from_camera, vis, &pts, &zbuf);
   zbuf.ComputeEdgeMask();
 
   const float border = vis.border_px;

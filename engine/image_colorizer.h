@@ -37,7 +37,10 @@ void ColorizeImage(const Scene& scene, const Camera& camera, const Rigid3d& worl
                    ImageColorizeStats* stats = nullptr);
 
 // Projects scene points into the image (used by colorization and alignment).
+// With `splat_into`, each kept point is also splatted into that z-buffer
+// while its values are still in registers, saving a pass over the arrays.
 void ProjectScene(const Scene& scene, const Camera& camera, const Rigid3d& world_from_camera,
-                  const VisibilityOptions& options, ProjectedPoints* projected);
+                  const VisibilityOptions& options, ProjectedPoints* projected,
+                  DepthBuffer* splat_into = nullptr);
 
 }  // namespace limner

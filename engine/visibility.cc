@@ -32,25 +32,7 @@ void DepthBuffer::Reset(int width, int height, const VisibilityOptions& options)
 }
 
 void DepthBuffer::Splat(const ProjectedPoints& pts) {
-  const size_t n = pts.size();
-  const int max_r = options_.max_splat_cells;
-  for (size_t i = 0; i < n; ++i) {
-    const int cx = static_cast<int>(pts.u[i] * inv_cell_);
-    const int cy = static_cast<int>(pts.v[i] * inv_cell_);
-    const float z = pts.z[i];
-    const int r = std::min(max_r, static_cast<int>(pts.splat_px[i] * inv_cell_));
-    if (r == 0) {
-      float& d = depth_[cy * cols_ + cx];
-      d = std::min(d, z);
-      continue;
-    }
-    const int x0 = std::max(0, cx - r), x1 = std::min(cols_ - 1, cx + r);
-    const int y0 = std::max(0, cy - r), y1 = std::min(rows_ - 1, cy + r);
-    for (int y = y0; y <= y1; ++y) {
-      float* row = &depth_[y * cols_];
-      for (int x = x0; x <= x1; ++x) row[x] = std::min(row[x], z);
-    }
-  }
+  for (size_t i = 0; i < pts.size(); ++i) SplatPoint(pts.u[i], pts.v[i], pts.z[i], pts.splat_px[i]);
 }
 
 void DepthBuffer::ComputeEdgeMask() {

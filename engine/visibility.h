@@ -5,6 +5,7 @@
 // discontinuities where colors bleed across edges.
 #pragma once
 
+#include <algorithm>
 #include <cstddef>
 #include <cstdint>
 #include <vector>
@@ -50,6 +51,24 @@ class DepthBuffer {
   // colors image after image, and fresh megabyte buffers cost page faults.
   void Reset(int image_width, int image_height, const VisibilityOptions& options);
   void Splat(const ProjectedPoints& points);
+  // One point's splat: a square of cells around (u, v), radius splat_px,
+  // keeping the nearest depth. (u, v) must lie inside the image.
+  void SplatPoint(float u, float v, float z, float splat_px) {
+    const int cx = static_cast<int>(u * inv_cell_);
+    const int cy = static_cast<int>(v * inv_cell_);
+    const int r = std::min(options_.max_splat_cells, static_cast<int>(splat_px * inv_cell_));
+    if (r == 0) {
+      float& d = depth_[cy * cols_ + cx];
+      d = std::min(d, z);
+      return;
+    }
+    const int x0 = std::max(0, cx - r), x1 = std::min(cols_ - 1, cx + r);
+    const int y0 = std::max(0, cy - r), y1 = std::min(rows_ - 1, cy + r);
+    for (int y = y0; y <= y1; ++y) {
+      float* row = &depth_[y * cols_];
+      for (int x = x0; x <= x1; ++x) row[x] = std::min(row[x], z);
+    }
+  }
   // Marks cells at depth discontinuities (second difference of inverse depth
   // above the jump threshold), dilated by edge_dilate_cells.
   void ComputeEdgeMask();

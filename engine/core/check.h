@@ -15,6 +15,13 @@ class Error : public std::runtime_error {
   explicit Error(const std::string& message) : std::runtime_error(message) {}
 };
 
+// "NaN", "inf" or "-inf": the names users search for, where iostreams
+// print "nan" or "-nan" depending on the platform.
+inline std::string NonFiniteName(double v) {
+  if (v != v) return "NaN";
+  return v > 0 ? "inf" : "-inf";
+}
+
 namespace internal {
 [[noreturn]] void ThrowCheckFailure(const char* file, int line, const char* expr,
                                     const std::string& message);

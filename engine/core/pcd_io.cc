@@ -454,7 +454,7 @@ class PcdPointReader : public PointReader {
       where << "byte offset " << field_start + i * f.size << " of the decompressed data";
     }
     LIMNER_THROW(path << ": point " << i << " (" << where.str() << "): coordinate " << axis
-                      << " is " << value << "; coordinates must be finite");
+                      << " is " << NonFiniteName(value) << "; coordinates must be finite");
   }
 
   MapHeader header_;

@@ -684,7 +684,7 @@ const char* AxisName(int axis) { return axis == 0 ? "x" : axis == 1 ? "y" : "z";
   int axis = 0;
   while (axis < 2 && std::isfinite(p[axis])) ++axis;
   LIMNER_THROW(s.path() << ": vertex " << vertex << " (byte offset " << vertex_offset
-                        << "): coordinate " << AxisName(axis) << " is " << p[axis] << " (at byte "
+                        << "): coordinate " << AxisName(axis) << " is " << NonFiniteName(p[axis]) << " (at byte "
                         << vertex_offset + xyz[axis].offset << "); coordinates must be finite");
 }
 
@@ -693,7 +693,8 @@ const char* AxisName(int axis) { return axis == 0 ? "x" : axis == 1 ? "y" : "z";
   int axis = 0;
   while (axis < 2 && std::isfinite(p[axis])) ++axis;
   LIMNER_THROW(s.path() << ": line " << line << " (vertex " << vertex << "): coordinate "
-                        << AxisName(axis) << " is " << p[axis] << "; coordinates must be finite");
+                        << AxisName(axis) << " is " << NonFiniteName(p[axis])
+                        << "; coordinates must be finite");
 }
 
 inline bool AllFinite(const Eigen::Vector3d& p) {

@@ -57,7 +57,7 @@ expect_failure bad_yaml "camera.yaml" "camera_matrix"
 
 variant bad_yaml_syntax
 printf 'image_width: [1, 2\n' >"$OUT/bad_yaml_syntax/camera.yaml"
-expect_failure bad_yaml_syntax "camera.yaml" "line"
+expect_failure bad_yaml_syntax "camera.yaml:2:" "syntax"
 
 variant bad_pose_line
 sed -i '$ s/ [^ ]*$//' "$OUT/bad_pose_line/image_poses.txt"
