@@ -18,6 +18,7 @@ echo "== unit tests"
 (cd "$BUILD" && ctest --output-on-failure -j2)
 
 for t in "$LIMNER_ROOT"/tests/e2e/*.sh; do
+  case "$t" in *lib.sh) continue ;; esac  # helpers sourced by the scripts
   echo "== $(basename "$t")"
   bash "$t"
 done

@@ -33,6 +33,13 @@ void AlignOptions::Validate() const {
   LIMNER_CHECK(seeds >= 1 && seeds <= 32, "seeds must be in [1, 32]");
   LIMNER_CHECK(outer_iterations >= 1 && outer_iterations <= 10, "outer_iterations in [1, 10]");
   LIMNER_CHECK(inlier_gate_px > 0, "inlier_gate_px must be > 0");
+  LIMNER_CHECK(nid_highpass_px >= 0 && nid_local_contrast_px >= 0,
+               "nid_highpass_px and nid_local_contrast_px must be >= 0");
+  LIMNER_CHECK(wide_search_deg >= 0 && wide_search_deg <= 15 && wide_step_deg >= 0.25,
+               "wide_search_deg must be in [0, 15] and wide_step_deg >= 0.25");
+  LIMNER_CHECK(wide_candidates >= 1 && wide_keep >= 0 && wide_samples >= 100,
+               "wide_candidates >= 1, wide_keep >= 0, wide_samples >= 100");
+  LIMNER_CHECK(min_edge_gain >= 0 && min_edge_gain < 1, "min_edge_gain must be in [0, 1)");
 }
 
 namespace {
@@ -580,8 +587,10 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
   // Photometric score of LiDAR intensity against image gray.
   const auto t_nid0 = Clock::now();
   NidImagePyramid nid_pyr;
-  nid_pyr.Build(image, 3);
-  NidContext ctx{&scene, &camera, &nid_pyr, NidSampleOptions()};
+  nid_pyr.Build(image, 4, options.nid_highpass_px);
+  NidSampleOptions nso;
+  nso.local_contrast_px = options.nid_local_contrast_px;
+  NidContext ctx{&scene, &camera, &nid_pyr, nso};
   const NidSamples s0 = Collect(&ctx, start, options.nid_samples);
   const bool use_nid = static_cast<int>(s0.size()) >= options.min_nid_samples;
   if (use_nid) result.nid_before = result.nid_after = NidAt(&ctx, s0, start, 0);
@@ -641,12 +650,55 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
   // reason as above.
   const auto t_nid_coarse = Clock::now();
   const int lc = std::min(2, nid_pyr.num_levels() - 1);
+  const int lw = nid_pyr.num_levels() - 1;
   const int l1 = std::min(1, nid_pyr.num_levels() - 1);
   NidSearchSetup bounds;
   bounds.unit_m = unit_m;
   bounds.start = &start;
   bounds.max_rot_deg = 1.5 * options.search_rotation_deg + 0.5;
   bounds.max_centre_m = 1.5 * options.search_translation_m + 0.05;
+  if (use_nid && options.wide_search_deg > 0) {
+    // Rotation about the camera centre leaves the visibility unchanged, so
+    // one linearized sample set serves the whole grid.
+    const NidLinearSet wide = Linearize(ctx, Subsample(s0, options.wide_samples), start);
+    const double step = options.wide_step_deg;
+    const int n = static_cast<int>(std::floor(options.wide_search_deg / step + 1e-9));
+    std::vector<std::pair<double, Eigen::Vector3d>> grid;
+    for (int i = -n; i <= n; ++i)
+      for (int j = -n; j <= n; ++j)
+        for (int k = -n; k <= n; ++k) {
+          const Eigen::Vector3d w(i * step, j * step, k * step);
+          const double xi[6] = {w[0] * M_PI / 180, w[1] * M_PI / 180, w[2] * M_PI / 180, 0, 0, 0};
+          grid.emplace_back(NidAt(&ctx, wide, Apply(xi, start), lw), w);
+        }
+    std::sort(grid.begin(), grid.end(),
+              [](const auto& a, const auto& b) { return a.first < b.first; });
+    std::vector<Eigen::Vector3d> picked;
+    std::vector<std::pair<double, Pose>> polished;
+    NidSearchSetup st = bounds;
+    st.level = std::max(0, lw - 1);
+    st.translation = false;
+    st.step = 0.5 * step, st.min_step = 0.1;
+    st.max_evaluations = 80;
+    for (const auto& g : grid) {
+      bool far = true;
+      for (const auto& q : picked) far &= (q - g.second).lpNorm<Eigen::Infinity>() > 1.5 * step;
+      if (!far) continue;
+      picked.push_back(g.second);
+      const double xi[6] = {
+          g.second[0] * M_PI / 180, g.second[1] * M_PI / 180, g.second[2] * M_PI / 180, 0, 0, 0};
+      double v;
+      const Pose P = NidSearch(&ctx, wide, Apply(xi, start), st, &v);
+      polished.emplace_back(v, P);
+      if (static_cast<int>(picked.size()) >= options.wide_candidates) break;
+    }
+    // Only the best few join the seeds: each costs a full multi-start polish.
+    std::sort(polished.begin(), polished.end(),
+              [](const auto& a, const auto& b) { return a.first < b.first; });
+    for (size_t k = 0; k < polished.size() && static_cast<int>(k) < options.wide_keep; ++k)
+      candidates.push_back(polished[k].second);
+    if (!polished.empty()) record("wide", polished[0].second);
+  }
   if (use_nid) {
     const NidSamples sc = Subsample(s0, options.nid_coarse_samples);
     double best_nid = NidAt(&ctx, sc, start, lc);
@@ -735,11 +787,14 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
               [](const auto& x, const auto& y) { return x.first < y.first; });
     double v = polished[0].first;
     T = polished[0].second;
+    const double ambiguity_px =
+        std::max(options.ambiguity_px,
+                 0.5 * (camera.fx + camera.fy) * std::tan(options.ambiguity_deg * M_PI / 180));
     for (size_t k = 1; k < polished.size(); ++k) {
       // Apart in the image, not in parameters: rotation and translation
       // trade off along a shallow valley of one basin.
       const double dpx = SampleDisplacement(half.lin, T, polished[k].second);
-      if (dpx > options.ambiguity_px && polished[k].first - v < options.ambiguity_nid) {
+      if (dpx > ambiguity_px && polished[k].first - v < options.ambiguity_nid) {
         ambiguous = true;
         std::ostringstream m;
         m << "ambiguous: two poses " << dpx << " px apart score NID " << v << " and "
@@ -807,7 +862,9 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
   // A move of under ~1 px re-extracts nearly the same edges, so their score
   // only differs by which boundary points were picked: noise, not evidence.
   const bool tiny_move = RotationDeg(T, start) < 0.06 && CentreDistance(T, start) < 0.01;
-  const double score_tol = tiny_move ? 0.05 : 1e-3;
+  const double moved_units = RotationDeg(T, start) + CentreDistance(T, start) / unit_m;
+  const double need_gain = options.min_edge_gain * std::clamp((moved_units - 1.5) / 1.5, 0.0, 1.0);
+  const double score_tol = tiny_move ? 0.05 : 1e-3 - need_gain;
   if (!(result.score_after <= result.score_before * (1 + score_tol) + 1e-6)) {
     std::ostringstream s;
     s << "cost did not improve: " << result.score_before << " -> " << result.score_after;

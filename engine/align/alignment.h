@@ -43,10 +43,30 @@ struct AlignOptions {
   int nid_samples = 40000, nid_coarse_samples = 12000;
   int nid_fine_samples = 20000;  // the full-resolution polish (most evaluations)
   double min_nid_gain = 0.002;
+  // The photometric score compares local contrast, not raw values: the image
+  // minus its blur of this sigma (px) against each point's intensity minus
+  // the mean of its image neighbourhood of this radius (px). Raw values
+  // correlate through scene-wide trends (sky above road, intensity falling
+  // with range) that real scans share with many wrong poses.
+  double nid_highpass_px = 10.0;
+  int nid_local_contrast_px = 20;
+  // Wide rotation-only photometric grid search on the coarsest level
+  // (+-wide_search_deg in steps of wide_step_deg); its best distinct minima
+  // join the edge search's seeds. 0 disables it.
+  double wide_search_deg = 6.0, wide_step_deg = 1.0;
+  int wide_candidates = 4, wide_keep = 2, wide_samples = 6000;
+  // A move of 3 degrees or more (translation counted at the median depth)
+  // must also improve the edge score by this fraction, ramping up from
+  // 1.5 degrees: an image of something else still offers a slightly better
+  // NID and edge score somewhere, but not a clearly better one.
+  double min_edge_gain = 0.05;
   // Multi-start agreement: rejected when another basin, this far away in
   // the image (median sample displacement), scores a photometric NID within
   // ambiguity_nid of the best.
-  double ambiguity_px = 8.0, ambiguity_nid = 0.002;
+  // The distance is at least ambiguity_deg of rotation at the focal length:
+  // on sparse real scans the polish from different starts scatters a few
+  // tenths of a degree within one basin.
+  double ambiguity_px = 8.0, ambiguity_nid = 0.002, ambiguity_deg = 0.75;
   // At least this fraction of the LiDAR edge points within inlier_gate_px
   // of an image edge at the end.
   double min_inlier_fraction = 0.3;

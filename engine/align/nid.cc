@@ -11,13 +11,22 @@
 
 namespace limner {
 
-void NidImagePyramid::Build(const ImageView& image, int levels) {
+void NidImagePyramid::Build(const ImageView& image, int levels, double highpass_sigma_px) {
   LIMNER_CHECK(image.data != nullptr && image.width > 8 && image.height > 8, "empty image");
   LIMNER_CHECK(levels >= 1 && levels <= 6, "NID levels must be in [1, 6]");
   const cv::Mat bgr(image.height, image.width, CV_8UC3, const_cast<uint8_t*>(image.data),
                     image.step);
   cv::Mat gray;
   cv::cvtColor(bgr, gray, cv::COLOR_BGR2GRAY);
+  if (highpass_sigma_px > 0) {
+    cv::Mat low;
+    cv::GaussianBlur(gray, low, cv::Size(0, 0), highpass_sigma_px);
+    cv::Mat g16, l16, d;
+    gray.convertTo(g16, CV_16S);
+    low.convertTo(l16, CV_16S);
+    cv::subtract(g16, l16, d);
+    d.convertTo(gray, CV_8U, 1.0, 128.0);
+  }
   // Equalization table from the full-resolution histogram.
   std::vector<double> hist(256, 0);
   for (int y = 0; y < gray.rows; y += 2) {
@@ -115,18 +124,54 @@ void CollectNidSamples(const Scene& scene, const Camera& camera, const Eigen::Ma
     vis.swap(thin);
   }
   if (vis.size() < 2) return;
+  std::vector<float> value(vis.size());
+  for (size_t k = 0; k < vis.size(); ++k) value[k] = scene.intensity[vis[k]];
+  if (o.local_contrast_px > 0) {
+    // Window means from an integral image over cells of the visible points.
+    const int cp = std::max(2, o.local_contrast_px / 4);
+    const int gc = W / cp + 2, gr = H / cp + 2;
+    std::vector<double> sum((gc + 1) * static_cast<size_t>(gr + 1), 0.0),
+        cnt((gc + 1) * static_cast<size_t>(gr + 1), 0.0);
+    std::vector<int> cell_x(vis.size()), cell_y(vis.size());
+    std::vector<size_t> idx_of(scene.size(), 0);
+    for (size_t k = 0; k < pts.size(); ++k) idx_of[pts[k].index] = k;
+    for (size_t k = 0; k < vis.size(); ++k) {
+      const P& p = pts[idx_of[vis[k]]];
+      cell_x[k] = std::min(gc - 1, static_cast<int>(p.u / cp));
+      cell_y[k] = std::min(gr - 1, static_cast<int>(p.v / cp));
+      sum[(cell_y[k] + 1) * static_cast<size_t>(gc + 1) + cell_x[k] + 1] += value[k];
+      cnt[(cell_y[k] + 1) * static_cast<size_t>(gc + 1) + cell_x[k] + 1] += 1;
+    }
+    for (int y = 1; y <= gr; ++y)
+      for (int x = 1; x <= gc; ++x) {
+        const size_t i = y * static_cast<size_t>(gc + 1) + x;
+        sum[i] += sum[i - 1] + sum[i - gc - 1] - sum[i - gc - 2];
+        cnt[i] += cnt[i - 1] + cnt[i - gc - 1] - cnt[i - gc - 2];
+      }
+    const int rad = std::max(1, o.local_contrast_px / cp);
+    std::vector<float> out(vis.size());
+    for (size_t k = 0; k < vis.size(); ++k) {
+      const int x0 = std::max(0, cell_x[k] - rad), x1 = std::min(gc - 1, cell_x[k] + rad) + 1;
+      const int y0 = std::max(0, cell_y[k] - rad), y1 = std::min(gr - 1, cell_y[k] + rad) + 1;
+      auto box = [&](const std::vector<double>& a) {
+        return a[y1 * static_cast<size_t>(gc + 1) + x1] - a[y0 * static_cast<size_t>(gc + 1) + x1] -
+               a[y1 * static_cast<size_t>(gc + 1) + x0] + a[y0 * static_cast<size_t>(gc + 1) + x0];
+      };
+      out[k] = value[k] - static_cast<float>(box(sum) / std::max(1.0, box(cnt)));
+    }
+    value.swap(out);
+  }
   // Rank equalization of the intensity (ties share their mean rank).
   std::vector<uint32_t> order(vis.size());
   std::iota(order.begin(), order.end(), 0u);
-  std::sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) {
-    return scene.intensity[vis[a]] < scene.intensity[vis[b]];
-  });
+  std::sort(order.begin(), order.end(),
+            [&](uint32_t a, uint32_t b) { return value[a] < value[b]; });
   std::vector<float> coord(vis.size());
   const double denom = static_cast<double>(vis.size() - 1);
   for (size_t a = 0; a < order.size();) {
     size_t b = a;
-    const float v = scene.intensity[vis[order[a]]];
-    while (b + 1 < order.size() && scene.intensity[vis[order[b + 1]]] == v) ++b;
+    const float v = value[order[a]];
+    while (b + 1 < order.size() && value[order[b + 1]] == v) ++b;
     const float c = static_cast<float>((kNidBins - 1) * (0.5 * (a + b)) / denom);
     for (size_t k = a; k <= b; ++k) coord[order[k]] = c;
     a = b + 1;

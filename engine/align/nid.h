@@ -24,7 +24,9 @@ constexpr int kNidBins = 16;
 // through the image's own cumulative histogram.
 class NidImagePyramid {
  public:
-  void Build(const ImageView& image, int levels);
+  // highpass_sigma_px > 0: the gray minus its Gaussian blur of that sigma
+  // (full-resolution px) is binned instead of the gray itself.
+  void Build(const ImageView& image, int levels, double highpass_sigma_px = 0);
   int num_levels() const { return static_cast<int>(levels_.size()); }
   struct Level {
     int width = 0, height = 0, scale = 1;
@@ -52,6 +54,9 @@ struct NidSampleOptions {
   float occlusion_tol_m = 0.2f, occlusion_tol_rel = 0.03f;
   float border_px = 4.0f;
   size_t max_points = 40000;
+  // > 0: each sample's intensity minus the mean intensity of the visible
+  // points within this many px of it is binned instead of the intensity.
+  int local_contrast_px = 0;
 };
 
 // Empty when the scene has no intensity.

@@ -3,7 +3,8 @@
 // Stage times are reported as counters.
 //
 // Development driver: `align_benchmark --bundle DIR [--perturb DEG M]
-// [--rpy ROLL PITCH YAW] [--max-images N]` runs AlignImage on every image of a session bundle and
+// [--rpy ROLL PITCH YAW] [--max-images N] [--json FILE] [--hp SIGMA RADIUS]
+// [--wide DEG STEP]` runs AlignImage on every image of a session bundle and
 // prints per-image errors against DIR/ground_truth/reference_poses.txt.
 #include <benchmark/benchmark.h>
 
@@ -11,6 +12,8 @@
 #include <cmath>
 #include <cstdlib>
 #include <cstring>
+#include <fstream>
+#include <iomanip>
 #include <iostream>
 #include <string>
 #include <vector>
@@ -18,6 +21,7 @@
 #include "engine/align/align_driver.h"
 #include "engine/align/alignment.h"
 #include "engine/align/synthetic_scene.h"
+#include "engine/core/check.h"
 
 namespace limner {
 namespace {
@@ -64,6 +68,7 @@ BENCHMARK(BM_AlignImage)->Unit(benchmark::kMillisecond)->Iterations(3);
 int RunBundle(int argc, char** argv) {
   AlignEvalOptions o;
   std::string dir;
+  std::string json_path;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--bundle" && i + 1 < argc) {
@@ -80,6 +85,14 @@ int RunBundle(int argc, char** argv) {
       o.max_images = std::atoi(argv[++i]);
     } else if (a == "--debug" && i + 1 < argc) {
       o.debug_dir = argv[++i];
+    } else if (a == "--hp" && i + 2 < argc) {
+      o.align.nid_highpass_px = std::atof(argv[++i]);
+      o.align.nid_local_contrast_px = std::atoi(argv[++i]);
+    } else if (a == "--wide" && i + 2 < argc) {
+      o.align.wide_search_deg = std::atof(argv[++i]);
+      o.align.wide_step_deg = std::atof(argv[++i]);
+    } else if (a == "--json" && i + 1 < argc) {
+      json_path = argv[++i];
     } else if (a == "--seed" && i + 1 < argc) {
       o.seed = static_cast<unsigned>(std::atoi(argv[++i]));
     } else {
@@ -104,6 +117,29 @@ int RunBundle(int argc, char** argv) {
   std::cout << "images " << rows.size() << " refined " << refined << " refined<=0.3deg " << good
             << " median rot " << median(rot) << " deg, trans " << median(trans) << " m, disp "
             << median(disp) << " px, time " << median(ms) << " ms\n";
+  if (!json_path.empty()) {
+    std::ofstream j(json_path);
+    LIMNER_CHECK(j, "cannot write " << json_path);
+    j << std::setprecision(6) << "{\"bundle\": \"" << dir << "\", \"images\": " << rows.size()
+      << ", \"refined\": " << refined << ", \"refined_within_0_3_deg\": " << good
+      << ", \"median_rotation_error_deg\": " << median(rot)
+      << ", \"median_translation_error_m\": " << median(trans)
+      << ", \"median_displacement_px\": " << median(disp) << ", \"median_time_ms\": " << median(ms)
+      << ", \"rows\": [";
+    for (size_t k = 0; k < rows.size(); ++k) {
+      const AlignEvalRow& r = rows[k];
+      std::string reason;
+      for (char c : r.result.reason) reason += (c == '"' || c == '\\') ? '\'' : c;
+      j << (k ? ", " : "") << "{\"name\": \"" << r.name << "\", \"status\": \"" << r.result.status
+        << "\", \"reason\": \"" << reason << "\", \"rotation_error_deg\": " << r.rot_after_deg
+        << ", \"rotation_error_before_deg\": " << r.rot_before_deg
+        << ", \"translation_error_m\": " << r.trans_after_m
+        << ", \"displacement_px\": " << r.disp_after_px
+        << ", \"displacement_before_px\": " << r.disp_before_px
+        << ", \"time_ms\": " << r.result.time_ms << "}";
+    }
+    j << "]}\n";
+  }
   return 0;
 }
 
