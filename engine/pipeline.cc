@@ -17,12 +17,13 @@ double MsSince(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
 }
 
-cv::Mat LoadImageChecked(const BundleImage& image, const Camera& camera) {
-  cv::Mat pixels = cv::imread(image.path, cv::IMREAD_COLOR);
-  LIMNER_CHECK(!pixels.empty(), image.path << ": cannot decode image (not a PNG/JPEG, or corrupt)");
-  LIMNER_CHECK(pixels.cols == camera.width && pixels.rows == camera.height,
-               image.path << ": image is " << pixels.cols << "x" << pixels.rows << " but camera '"
-                          << camera.name << "' is " << camera.width << "x" << camera.height);
+cv::Mat LoadImageChecked(const std::string& path, const Camera* camera) {
+  cv::Mat pixels = cv::imread(path, cv::IMREAD_COLOR);
+  LIMNER_CHECK(!pixels.empty(), path << ": cannot decode image (not a PNG/JPEG, or corrupt)");
+  if (camera != nullptr)
+    LIMNER_CHECK(pixels.cols == camera->width && pixels.rows == camera->height,
+                 path << ": image is " << pixels.cols << "x" << pixels.rows << " but camera '"
+                      << camera->name << "' is " << camera->width << "x" << camera->height);
   return pixels;
 }
 
@@ -33,8 +34,8 @@ void RefinePose(const SurfaceGeometry& geometry, const std::vector<float>* inten
                 const Camera& camera, const ImageView& view, const ColorizeOptions& options,
                 ImageResult* r) {
   SceneOptions scene_options = options.scene;
-  scene_options.frustum_margin_px = std::max(scene_options.frustum_margin_px,
-                                             options.align_frustum_margin_px);
+  scene_options.frustum_margin_px =
+      std::max(scene_options.frustum_margin_px, options.align_frustum_margin_px);
   Scene scene;
   ExtractScene(geometry, intensity, 0, camera, r->world_from_camera_coarse, scene_options, &scene);
   r->refine_attempted = true;
@@ -67,30 +68,101 @@ void ColorizeOptions::Validate() const {
   if (refine) align.Validate();
 }
 
+PreparedSession PrepareSession(const PointCloud& map, const ColorizeOptions& options) {
+  LIMNER_CHECK(map.size() > 0, "the map holds no points");
+  LIMNER_CHECK(map.size() < (1ull << 32), "maps of 2^32 points or more need the tile store");
+  const auto t0 = std::chrono::steady_clock::now();
+  PreparedSession session;
+  session.map = &map;
+  NormalOptions normal_options = options.normals;
+  normal_options.threads = options.threads;
+  session.geometry = EstimateSurfaceGeometry(map, normal_options);
+  session.normals_ms = MsSince(t0);
+  return session;
+}
+
+ImageResult RunImageJob(const PreparedSession& session, const BundleImage& entry,
+                        const Camera& camera, size_t index, const ColorizeOptions& options,
+                        CandidateList* candidates) {
+  LIMNER_CHECK(index < 65535, "at most 65534 images per session");
+  const auto job_start = std::chrono::steady_clock::now();
+  ImageResult r;
+  r.name = entry.name;
+  r.camera = entry.camera;
+  r.world_from_camera_coarse = entry.world_from_camera_coarse;
+  r.world_from_camera = entry.world_from_camera_coarse;
+  r.reprojection_error_px = options.prior_reprojection_px;
+  r.status = "coarse";
+  const cv::Mat pixels = LoadImageChecked(entry.path, &camera);
+  const ImageView view{pixels.data, pixels.cols, pixels.rows, pixels.step};
+  const PointCloud& map = *session.map;
+  const std::vector<float>* intensity = map.intensity.empty() ? nullptr : &map.intensity;
+  Scene scene;
+  if (options.refine) RefinePose(session.geometry, intensity, camera, view, options, &r);
+  ExtractScene(session.geometry, intensity, 0, camera, r.world_from_camera, options.scene, &scene);
+  candidates->clear();
+  ColorizeImage(scene, camera, r.world_from_camera, view, static_cast<uint16_t>(index),
+                static_cast<float>(r.reprojection_error_px), options.colorizer, candidates);
+  r.scene_points = scene.size();
+  r.candidates = candidates->size();
+  r.time_ms = MsSince(job_start);
+  return r;
+}
+
+ImageResult FailedImageResult(const BundleImage& image, const std::string& message) {
+  ImageResult r;
+  r.name = image.name;
+  r.camera = image.camera;
+  r.world_from_camera_coarse = image.world_from_camera_coarse;
+  r.world_from_camera = image.world_from_camera_coarse;
+  r.status = "failed";
+  r.message = message;
+  return r;
+}
+
+void FinishSession(size_t num_points, const ColorizeOptions& options, ColorizeResult* result) {
+  LIMNER_CHECK(result->images.size() == result->candidates.size(),
+               "FinishSession: " << result->images.size() << " images but "
+                                 << result->candidates.size() << " candidate lists");
+  const auto t0 = std::chrono::steady_clock::now();
+  result->points = num_points;
+  result->merge = options.merge;
+  result->normalizers = ComputeNormalizers(result->candidates, options.score);
+  ScoreCandidates(result->normalizers, options.score, &result->candidates, options.threads);
+  const std::vector<float> gains =
+      EstimateExposureGains(num_points, result->candidates, options.exposure);
+  for (size_t i = 0; i < result->images.size(); ++i) {
+    result->images[i].exposure_gain = gains[i];
+    result->images[i].points_colored = 0;
+  }
+  result->merged = MergeCandidates(num_points, result->candidates, gains, options.merge);
+  for (int32_t id : result->merged.image_id)
+    if (id >= 0) ++result->images[id].points_colored;
+  result->merge_ms = MsSince(t0);
+}
+
+void CheckImageFile(const std::string& path, const Camera* camera) {
+  LoadImageChecked(path, camera);
+}
+
 ColorizeResult ColorizeBundle(const Bundle& bundle, const PointCloud& map,
                               const ColorizeOptions& options) {
   options.Validate();
   LIMNER_CHECK(map.size() > 0, bundle.map_path << ": the map holds no points");
-  LIMNER_CHECK(map.size() < (1ull << 32), "maps of 2^32 points or more need the tile store");
   LIMNER_CHECK(bundle.images.size() < 65535, "at most 65534 images per session");
   auto say = [&](const std::string& line) {
     if (options.progress) std::fprintf(stderr, "%s\n", line.c_str());
   };
 
   ColorizeResult result;
-  result.points = map.size();
-  result.merge = options.merge;
-  auto t0 = std::chrono::steady_clock::now();
   say("colorize: estimating normals for " + std::to_string(map.size()) + " points");
-  NormalOptions normal_options = options.normals;
-  normal_options.threads = options.threads;
-  const SurfaceGeometry geometry = EstimateSurfaceGeometry(map, normal_options);
-  result.normals_ms = MsSince(t0);
+  const PreparedSession session = PrepareSession(map, options);
+  result.normals_ms = session.normals_ms;
 
   const size_t num_images = bundle.images.size();
   result.images.resize(num_images);
   result.candidates.resize(num_images);
-  t0 = std::chrono::steady_clock::now();
+  const auto t0 = std::chrono::steady_clock::now();
   std::mutex progress_mutex;
   size_t done = 0;
   // One scene job per image; each job is single-threaded, jobs run in parallel.
@@ -98,28 +170,10 @@ ColorizeResult ColorizeBundle(const Bundle& bundle, const PointCloud& map,
       num_images, options.threads,
       [&](size_t begin, size_t end) {
         for (size_t i = begin; i < end; ++i) {
-          const auto job_start = std::chrono::steady_clock::now();
           const BundleImage& entry = bundle.images[i];
-          const Camera& camera = bundle.cameras.at(entry.camera);
           ImageResult& r = result.images[i];
-          r.name = entry.name;
-          r.camera = entry.camera;
-          r.world_from_camera_coarse = entry.world_from_camera_coarse;
-          r.world_from_camera = entry.world_from_camera_coarse;
-          r.reprojection_error_px = options.prior_reprojection_px;
-          r.status = "coarse";
-          const cv::Mat pixels = LoadImageChecked(entry, camera);
-          const ImageView view{pixels.data, pixels.cols, pixels.rows, pixels.step};
-          const std::vector<float>* intensity = map.intensity.empty() ? nullptr : &map.intensity;
-          Scene scene;
-          if (options.refine) RefinePose(geometry, intensity, camera, view, options, &r);
-          ExtractScene(geometry, intensity, 0, camera, r.world_from_camera, options.scene, &scene);
-          ColorizeImage(scene, camera, r.world_from_camera, view, static_cast<uint16_t>(i),
-                        static_cast<float>(r.reprojection_error_px), options.colorizer,
-                        &result.candidates[i]);
-          r.scene_points = scene.size();
-          r.candidates = result.candidates[i].size();
-          r.time_ms = MsSince(job_start);
+          r = RunImageJob(session, entry, bundle.cameras.at(entry.camera), i, options,
+                          &result.candidates[i]);
           std::lock_guard<std::mutex> lock(progress_mutex);
           ++done;
           say("colorize: image " + std::to_string(done) + "/" + std::to_string(num_images) + " " +
@@ -129,16 +183,7 @@ ColorizeResult ColorizeBundle(const Bundle& bundle, const PointCloud& map,
       1);
   result.images_ms = MsSince(t0);
 
-  t0 = std::chrono::steady_clock::now();
-  result.normalizers = ComputeNormalizers(result.candidates, options.score);
-  ScoreCandidates(result.normalizers, options.score, &result.candidates, options.threads);
-  const std::vector<float> gains =
-      EstimateExposureGains(map.size(), result.candidates, options.exposure);
-  for (size_t i = 0; i < num_images; ++i) result.images[i].exposure_gain = gains[i];
-  result.merged = MergeCandidates(map.size(), result.candidates, gains, options.merge);
-  for (int32_t id : result.merged.image_id)
-    if (id >= 0) ++result.images[id].points_colored;
-  result.merge_ms = MsSince(t0);
+  FinishSession(map.size(), options, &result);
   say("colorize: " + std::to_string(result.merged.colored) + " of " + std::to_string(map.size()) +
       " points colored (" + MergeModeName(options.merge) + ")");
   return result;

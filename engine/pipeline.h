@@ -72,6 +72,38 @@ struct ColorizeResult {
 
 using ProgressFn = std::function<void(const std::string&)>;
 
+// The stages ColorizeBundle runs, callable one at a time so the daemon can
+// run each image as its own persistent job and still produce exactly what
+// ColorizeBundle produces on the same input:
+//   PrepareSession (normals) -> RunImageJob(i) for every image, in any order
+//   and on any thread -> FinishSession (scoring, exposure, merge).
+struct PreparedSession {
+  const PointCloud* map = nullptr;  // not owned; must outlive the session
+  SurfaceGeometry geometry;
+  double normals_ms = 0;
+};
+
+PreparedSession PrepareSession(const PointCloud& map, const ColorizeOptions& options);
+
+// Refines (when options.refine) and colorizes image `index` of the session's
+// image list; single-threaded. Returns the image's result; `candidates` gets
+// its unscored candidates. Throws limner::Error (undecodable image, size
+// mismatch); the caller decides whether that fails the session.
+ImageResult RunImageJob(const PreparedSession& session, const BundleImage& image,
+                        const Camera& camera, size_t index, const ColorizeOptions& options,
+                        CandidateList* candidates);
+
+// An image whose job failed: it contributes no candidates.
+ImageResult FailedImageResult(const BundleImage& image, const std::string& message);
+
+// Scores result->candidates, estimates exposure gains and merges.
+// result->images and result->candidates must hold one entry per image.
+void FinishSession(size_t num_points, const ColorizeOptions& options, ColorizeResult* result);
+
+// Decodes an image and checks it against its camera, with the messages a
+// job would fail with (for checking uploads early). camera may be null.
+void CheckImageFile(const std::string& path, const Camera* camera);
+
 // Runs every stage on an in-memory map. Throws limner::Error on bad input.
 ColorizeResult ColorizeBundle(const Bundle& bundle, const PointCloud& map,
                               const ColorizeOptions& options);

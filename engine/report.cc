@@ -38,7 +38,108 @@ nlohmann::json AlignmentJson(const AlignResult& a) {
             {"nid", a.time_nid_ms}}}};
 }
 
+nlohmann::json ExactPose(const Rigid3d& pose) {
+  const Eigen::Quaterniond& q = pose.rotation;
+  const Eigen::Vector3d& t = pose.translation;
+  return {{"q", {q.x(), q.y(), q.z(), q.w()}}, {"t", {t.x(), t.y(), t.z()}}};
+}
+
+// No renormalization: the pose must come back bit for bit.
+Rigid3d PoseFromExact(const nlohmann::json& j) {
+  const auto q = j.at("q").get<std::vector<double>>();
+  const auto t = j.at("t").get<std::vector<double>>();
+  LIMNER_CHECK(q.size() == 4 && t.size() == 3, "pose needs q[4] and t[3]");
+  Rigid3d pose;
+  pose.rotation = Eigen::Quaterniond(q[3], q[0], q[1], q[2]);
+  pose.translation = Eigen::Vector3d(t[0], t[1], t[2]);
+  return pose;
+}
+
 }  // namespace
+
+std::string ImageResultToJson(const ImageResult& r) {
+  const AlignResult& a = r.alignment;
+  nlohmann::json j = {{"name", r.name},
+                      {"camera", r.camera},
+                      {"status", r.status},
+                      {"message", r.message},
+                      {"refine_attempted", r.refine_attempted},
+                      {"world_from_camera", ExactPose(r.world_from_camera)},
+                      {"world_from_camera_coarse", ExactPose(r.world_from_camera_coarse)},
+                      {"reprojection_error_px", r.reprojection_error_px},
+                      {"scene_points", r.scene_points},
+                      {"candidates", r.candidates},
+                      {"time_ms", r.time_ms},
+                      {"alignment",
+                       {{"world_from_camera", ExactPose(a.world_from_camera)},
+                        {"status", a.status},
+                        {"reason", a.reason},
+                        {"reprojection_error_px", a.reprojection_error_px},
+                        {"score_before", a.score_before},
+                        {"score_after", a.score_after},
+                        {"edge_points", a.edge_points},
+                        {"depth_edge_points", a.depth_edge_points},
+                        {"intensity_edge_points", a.intensity_edge_points},
+                        {"image_edge_pixels", a.image_edge_pixels},
+                        {"inlier_fraction", a.inlier_fraction},
+                        {"condition", a.condition},
+                        {"seeds_tried", a.seeds_tried},
+                        {"nid_before", a.nid_before},
+                        {"nid_after", a.nid_after},
+                        {"nid_samples", a.nid_samples},
+                        {"nid_evaluations", a.nid_evaluations},
+                        {"time_ms", a.time_ms},
+                        {"time_edges_ms", a.time_edges_ms},
+                        {"time_search_ms", a.time_search_ms},
+                        {"time_refine_ms", a.time_refine_ms},
+                        {"time_nid_ms", a.time_nid_ms}}}};
+  return j.dump();
+}
+
+ImageResult ImageResultFromJson(const std::string& text, const std::string& source) {
+  ImageResult r;
+  try {
+    const nlohmann::json j = nlohmann::json::parse(text);
+    r.name = j.at("name").get<std::string>();
+    r.camera = j.at("camera").get<std::string>();
+    r.status = j.at("status").get<std::string>();
+    r.message = j.at("message").get<std::string>();
+    r.refine_attempted = j.at("refine_attempted").get<bool>();
+    r.world_from_camera = PoseFromExact(j.at("world_from_camera"));
+    r.world_from_camera_coarse = PoseFromExact(j.at("world_from_camera_coarse"));
+    r.reprojection_error_px = j.at("reprojection_error_px").get<double>();
+    r.scene_points = j.at("scene_points").get<size_t>();
+    r.candidates = j.at("candidates").get<size_t>();
+    r.time_ms = j.at("time_ms").get<double>();
+    const nlohmann::json& aj = j.at("alignment");
+    AlignResult& a = r.alignment;
+    a.world_from_camera = PoseFromExact(aj.at("world_from_camera"));
+    a.status = aj.at("status").get<std::string>();
+    a.reason = aj.at("reason").get<std::string>();
+    a.reprojection_error_px = aj.at("reprojection_error_px").get<double>();
+    a.score_before = aj.at("score_before").get<double>();
+    a.score_after = aj.at("score_after").get<double>();
+    a.edge_points = aj.at("edge_points").get<int>();
+    a.depth_edge_points = aj.at("depth_edge_points").get<int>();
+    a.intensity_edge_points = aj.at("intensity_edge_points").get<int>();
+    a.image_edge_pixels = aj.at("image_edge_pixels").get<int>();
+    a.inlier_fraction = aj.at("inlier_fraction").get<double>();
+    a.condition = aj.at("condition").get<double>();
+    a.seeds_tried = aj.at("seeds_tried").get<int>();
+    a.nid_before = aj.at("nid_before").get<double>();
+    a.nid_after = aj.at("nid_after").get<double>();
+    a.nid_samples = aj.at("nid_samples").get<int>();
+    a.nid_evaluations = aj.at("nid_evaluations").get<int>();
+    a.time_ms = aj.at("time_ms").get<double>();
+    a.time_edges_ms = aj.at("time_edges_ms").get<double>();
+    a.time_search_ms = aj.at("time_search_ms").get<double>();
+    a.time_refine_ms = aj.at("time_refine_ms").get<double>();
+    a.time_nid_ms = aj.at("time_nid_ms").get<double>();
+  } catch (const nlohmann::json::exception& e) {
+    LIMNER_THROW(source << ": bad image result: " << e.what());
+  }
+  return r;
+}
 
 std::string ReportToJson(const ColorizeResult& result) {
   nlohmann::json images = nlohmann::json::array();

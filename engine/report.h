@@ -17,6 +17,11 @@ struct ReportImage {
   Rigid3d world_from_camera;
   double reprojection_error_px = 0;
 };
+// One image's result as JSON and back, exactly (poses bit for bit), so the
+// daemon can store each image job's outcome and build the same report later.
+std::string ImageResultToJson(const ImageResult& result);
+ImageResult ImageResultFromJson(const std::string& text, const std::string& source);
+
 // Reads back the per-image part; throws naming the file and the field.
 std::vector<ReportImage> ReadReportImages(const std::string& path);
 

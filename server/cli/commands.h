@@ -11,5 +11,8 @@ namespace limner::cli {
 void AddColorizeCommand(CLI::App& app);
 void AddSynthCommand(CLI::App& app);
 void AddEvalCommand(CLI::App& app);
+void AddIngestCommand(CLI::App& app);
+// upload, wait, export, provenance (HTTP clients of limnerd).
+void AddClientCommands(CLI::App& app);
 
 }  // namespace limner::cli

@@ -1,4 +1,5 @@
-// limner: the offline CLI. Errors print one line naming the problem and exit 1.
+// limner: the offline CLI and the client of limnerd. Errors print one line
+// naming the problem and exit 1.
 #include <CLI/CLI.hpp>
 #include <cstdio>
 #include <exception>
@@ -12,6 +13,8 @@ int main(int argc, char** argv) {
   limner::cli::AddColorizeCommand(app);
   limner::cli::AddSynthCommand(app);
   limner::cli::AddEvalCommand(app);
+  limner::cli::AddIngestCommand(app);
+  limner::cli::AddClientCommands(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -1,7 +1,264 @@
-// limnerd: placeholder until the daemon issue lands; says so and exits non-zero.
+// limnerd --data DIR --listen HOST:PORT [--threads N] [--cache-mb M] [--token-file F]
+// The daemon: REST API over the session store, a persistent job queue run by
+// --threads workers. Logs one line per request (with its id) to stderr.
+#include <CLI/CLI.hpp>
+#include <atomic>
+#include <chrono>
+#include <csignal>
 #include <cstdio>
+#include <iostream>
+#include <mutex>
+#include <random>
+#include <thread>
 
-int main() {
-  std::fprintf(stderr, "limnerd: not yet implemented (see the daemon issue); use `limner colorize`\n");
-  return 2;
+#include "engine/core/check.h"
+#include "server/daemon/api_error.h"
+#include "server/daemon/auth.h"
+#include "server/daemon/metrics.h"
+#include "server/daemon/router.h"
+#include "server/daemon/routes.h"
+#include "storage/session_store.h"
+
+namespace limner::daemon {
+namespace {
+
+struct Flags {
+  std::string data;
+  std::string listen = "127.0.0.1:8080";
+  int threads = 2;
+  size_t cache_mb = 2048;
+  std::string token_file;
+  int http_threads = 16;
+  uint64_t max_map_mb = 8192;
+  uint64_t max_image_mb = 256;
+  bool print_routes = false;
+};
+
+double NowSeconds() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+std::mutex log_mutex;
+void LogLine(const std::string& line) {
+  std::lock_guard<std::mutex> lock(log_mutex);
+  std::fprintf(stderr, "%s\n", line.c_str());
+}
+
+std::string Timestamp() {
+  const auto now = std::chrono::system_clock::now();
+  const std::time_t t = std::chrono::system_clock::to_time_t(now);
+  const int ms = static_cast<int>(
+      std::chrono::duration_cast<std::chrono::milliseconds>(now.time_since_epoch()).count() % 1000);
+  char buf[64];
+  std::tm tm;
+  gmtime_r(&t, &tm);
+  std::snprintf(buf, sizeof(buf), "%04d-%02d-%02dT%02d:%02d:%02d.%03dZ", tm.tm_year + 1900,
+                tm.tm_mon + 1, tm.tm_mday, tm.tm_hour, tm.tm_min, tm.tm_sec, ms);
+  return buf;
+}
+
+std::string NewRequestId() {
+  static std::atomic<uint64_t> counter{0};
+  static const std::string prefix = [] {
+    std::random_device rd;
+    char buf[16];
+    std::snprintf(buf, sizeof(buf), "%06x", rd() & 0xffffff);
+    return std::string(buf);
+  }();
+  return prefix + "-" + std::to_string(++counter);
+}
+
+void SplitListen(const std::string& listen, std::string* host, int* port) {
+  const size_t colon = listen.rfind(':');
+  LIMNER_CHECK(colon != std::string::npos && colon > 0 && colon + 1 < listen.size(),
+               "--listen '" << listen << "' must be HOST:PORT");
+  *host = listen.substr(0, colon);
+  const std::string p = listen.substr(colon + 1);
+  LIMNER_CHECK(p.find_first_not_of("0123456789") == std::string::npos && p.size() <= 5,
+               "--listen '" << listen << "': port must be a number");
+  *port = std::stoi(p);
+  LIMNER_CHECK(*port >= 0 && *port <= 65535, "--listen: port out of range");
+}
+
+void AddAllRoutes(Router& router, DaemonContext& context) {
+  AddSessionRoutes(router, context);
+  AddUploadRoutes(router, context);
+  AddResultRoutes(router, context);
+  AddSystemRoutes(router, context);
+}
+
+int Run(const Flags& flags) {
+  httplib::Server server;
+  DaemonContext context;
+  const std::string token = flags.token_file.empty() ? "" : LoadToken(flags.token_file);
+  Router router(&server, token);
+  if (flags.print_routes) {
+    AddAllRoutes(router, context);
+    for (const RouteInfo& r : router.routes())
+      std::printf("%s %s\n", r.method.c_str(), r.path.c_str());
+    return 0;
+  }
+  LIMNER_CHECK(!flags.data.empty(), "--data DIR is required");
+  LIMNER_CHECK(flags.threads >= 1, "--threads must be >= 1");
+  std::string host;
+  int port = 0;
+  SplitListen(flags.listen, &host, &port);
+
+  storage::StoreOptions store_options;
+  store_options.data_dir = flags.data;
+  store_options.cache_mb = flags.cache_mb;
+  store_options.threads = flags.threads;
+  store_options.log = [](const std::string& line) { LogLine(Timestamp() + " " + line); };
+  storage::SessionStore store(store_options);
+  Metrics metrics;
+  context.store = &store;
+  context.metrics = &metrics;
+  context.max_map_bytes = flags.max_map_mb << 20;
+  context.max_image_bytes = flags.max_image_mb << 20;
+  context.max_text_bytes = 4 << 20;
+  context.max_json_bytes = 1 << 20;
+  AddAllRoutes(router, context);
+
+  const int http_threads = flags.http_threads;
+  server.new_task_queue = [http_threads] { return new httplib::ThreadPool(http_threads); };
+  // httplib checks Content-Length against this before any handler runs; the
+  // per-route limits (also without Content-Length) are in upload.cc.
+  server.set_payload_max_length(std::max(context.max_map_bytes, context.max_image_bytes));
+  // httplib's default also sets SO_REUSEPORT, which lets a second daemon
+  // bind the same port and silently share its traffic.
+  server.set_socket_options([](socket_t sock) {
+    int yes = 1;
+    setsockopt(sock, SOL_SOCKET, SO_REUSEADDR, &yes, sizeof(yes));
+  });
+  server.set_read_timeout(60, 0);
+  server.set_write_timeout(60, 0);
+  server.set_default_headers({
+      {"Access-Control-Allow-Origin", "*"},
+      {"Access-Control-Allow-Methods", "GET, POST, PUT, DELETE, OPTIONS"},
+      {"Access-Control-Allow-Headers", "Authorization, Content-Type, Range"},
+      {"Access-Control-Expose-Headers",
+       "Content-Range, Content-Length, Accept-Ranges, X-Request-Id"},
+      {"Access-Control-Max-Age", "600"},
+  });
+  server.set_pre_routing_handler([](const httplib::Request& req, httplib::Response& res) {
+    RequestContext& rc = CurrentRequest();
+    rc.id = NewRequestId();
+    rc.route = "unmatched";
+    rc.start = NowSeconds();
+    res.set_header("X-Request-Id", rc.id);
+    if (req.method == "OPTIONS") {  // CORS preflight, for every path
+      rc.route = "OPTIONS *";
+      res.status = 204;
+      return httplib::Server::HandlerResponse::Handled;
+    }
+    return httplib::Server::HandlerResponse::Unhandled;
+  });
+  // Statuses httplib produces itself (unknown route, Content-Length over the
+  // limit, malformed request) get the JSON error shape too.
+  server.set_error_handler([](const httplib::Request& req, httplib::Response& res) {
+    if (!res.body.empty()) return;
+    std::string code = "error", message = "request failed";
+    if (res.status == 404)
+      code = "not_found", message = "no route for " + req.method + " " + req.path;
+    if (res.status == 405) code = "method_not_allowed", message = req.method + " not allowed here";
+    if (res.status == 413) code = "payload_too_large", message = "request body exceeds the limit";
+    if (res.status == 400) code = "bad_request", message = "malformed request";
+    res.set_content(ErrorJson(code, message, CurrentRequest().id), "application/json");
+  });
+  server.set_exception_handler([](const httplib::Request&, httplib::Response& res,
+                                  std::exception_ptr ep) {
+    try {
+      if (ep) std::rethrow_exception(ep);
+    } catch (const std::exception& e) {
+      LogLine(Timestamp() + " rid=" + CurrentRequest().id + " level=error exception: " + e.what());
+    } catch (...) {
+      LogLine(Timestamp() + " rid=" + CurrentRequest().id + " level=error unknown exception");
+    }
+    res.status = 500;
+    res.set_content(ErrorJson("internal", "internal error", CurrentRequest().id),
+                    "application/json");
+  });
+  server.set_logger([&metrics](const httplib::Request& req, const httplib::Response& res) {
+    const RequestContext& rc = CurrentRequest();
+    const double seconds = rc.start > 0 ? NowSeconds() - rc.start : 0;
+    metrics.RecordRequest(rc.route, req.method, res.status, seconds);
+    char line[1024];
+    std::snprintf(line, sizeof(line),
+                  "rid=%s remote=%s method=%s path=\"%s\" route=\"%s\" status=%d ms=%.1f",
+                  rc.id.c_str(), req.remote_addr.c_str(), req.method.c_str(),
+                  req.path.substr(0, 300).c_str(), rc.route.c_str(), res.status, seconds * 1000);
+    LogLine(Timestamp() + " " + line);
+  });
+
+  if (port == 0) {
+    port = server.bind_to_any_port(host);
+    LIMNER_CHECK(port > 0, "--listen " << flags.listen << ": cannot bind");
+  } else {
+    LIMNER_CHECK(server.bind_to_port(host, port),
+                 "--listen " << flags.listen << ": cannot bind (address in use?)");
+  }
+  store.StartWorkers();
+
+  // Signals are taken by a thread of their own: httplib's stop() is not
+  // async-signal-safe.
+  sigset_t signals;
+  sigemptyset(&signals);
+  sigaddset(&signals, SIGINT);
+  sigaddset(&signals, SIGTERM);
+  std::thread signal_thread([&signals, &server] {
+    int sig = 0;
+    sigwait(&signals, &sig);
+    LogLine(Timestamp() + " signal " + std::to_string(sig) + ": shutting down");
+    server.stop();
+  });
+  signal_thread.detach();
+  LogLine(Timestamp() + " limnerd listening on " + host + ":" + std::to_string(port) +
+          " data=" + flags.data + " threads=" + std::to_string(flags.threads) +
+          (token.empty() ? "" : " auth=bearer"));
+  server.listen_after_bind();
+  store.StopWorkers();
+  LogLine(Timestamp() + " limnerd stopped");
+  return 0;
+}
+
+}  // namespace
+}  // namespace limner::daemon
+
+int main(int argc, char** argv) {
+  // Blocked before any thread starts, so every thread inherits the mask and
+  // only the signal thread receives them.
+  sigset_t signals;
+  sigemptyset(&signals);
+  sigaddset(&signals, SIGINT);
+  sigaddset(&signals, SIGTERM);
+  pthread_sigmask(SIG_BLOCK, &signals, nullptr);
+  std::signal(SIGPIPE, SIG_IGN);
+
+  limner::daemon::Flags flags;
+  CLI::App app{"limnerd: the Limner daemon (REST API, persistent job queue)"};
+  app.add_option("--data", flags.data, "data directory (catalog and sessions)");
+  app.add_option("--listen", flags.listen, "HOST:PORT to listen on (port 0: any free port)");
+  app.add_option("--threads", flags.threads, "job worker threads")->check(CLI::PositiveNumber);
+  app.add_option("--cache-mb", flags.cache_mb, "memory budget for loaded maps and normals");
+  app.add_option("--token-file", flags.token_file,
+                 "file whose first line is the bearer token state-changing requests need");
+  app.add_option("--http-threads", flags.http_threads, "HTTP worker threads")
+      ->check(CLI::PositiveNumber);
+  app.add_option("--max-map-mb", flags.max_map_mb, "largest map upload (MiB)");
+  app.add_option("--max-image-mb", flags.max_image_mb, "largest image upload (MiB)");
+  app.add_flag("--print-routes", flags.print_routes, "print the route table and exit");
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e);
+  }
+  try {
+    return limner::daemon::Run(flags);
+  } catch (const limner::Error& e) {
+    std::fprintf(stderr, "limnerd: error: %s\n", limner::daemon::ClientMessage(e.what()).c_str());
+    return 1;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "limnerd: internal error: %s\n", e.what());
+    return 1;
+  }
 }

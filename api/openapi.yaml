@@ -1,0 +1,599 @@
+openapi: 3.0.3
+info:
+  title: Limner daemon (limnerd) REST API
+  version: 0.1.0
+  description: |
+    Sessions hold one LiDAR map, its cameras and images; processing queues one
+    persistent scene job per image plus a merge job. State-changing requests
+    (POST, PUT, DELETE) need `Authorization: Bearer <token>` when limnerd runs
+    with --token-file. Every error is `{"error": {"code", "message",
+    "request_id"}}`; every response carries `X-Request-Id`, the id in the
+    daemon's log line for the request. CORS is open (`*`); OPTIONS on any path
+    answers the preflight with 204. Upload bodies are raw (not multipart) and
+    limited per route, with or without Content-Length (413 past the limit).
+    The tiles routes arrive with the tile-store issue.
+servers:
+  - url: http://127.0.0.1:8080
+security:
+  - {}
+  - bearer: []
+paths:
+  /api/v1/sessions:
+    post:
+      summary: Create a session
+      requestBody:
+        required: false
+        content:
+          application/json:
+            schema:
+              type: object
+              properties:
+                name: {type: string, minLength: 1, maxLength: 200, default: session}
+      responses:
+        '201':
+          description: Created; `Location` names the session
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/Session'}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '413': {$ref: '#/components/responses/TooLarge'}
+    get:
+      summary: List sessions
+      responses:
+        '200':
+          description: All sessions, oldest first
+          content:
+            application/json:
+              schema:
+                type: object
+                required: [sessions]
+                properties:
+                  sessions:
+                    type: array
+                    items: {$ref: '#/components/schemas/Session'}
+  /api/v1/sessions/{sid}:
+    parameters:
+      - $ref: '#/components/parameters/sid'
+    get:
+      summary: Session status with counts and job progress
+      responses:
+        '200':
+          description: The session
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/Session'}
+        '404': {$ref: '#/components/responses/NotFound'}
+    delete:
+      summary: Delete a session, cancelling its jobs
+      responses:
+        '200':
+          description: Deleted
+          content:
+            application/json:
+              schema:
+                type: object
+                properties:
+                  id: {type: string}
+                  deleted: {type: boolean}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '404': {$ref: '#/components/responses/NotFound'}
+  /api/v1/sessions/{sid}/map:
+    parameters:
+      - $ref: '#/components/parameters/sid'
+    put:
+      summary: Upload the map (streamed, validated with the engine's readers)
+      description: |
+        The body is the map file. It is streamed to disk (limit --max-map-mb),
+        read completely to validate it (truncation, NaN coordinates, a header
+        declaring more points than the body, wrong format: 400 naming the
+        byte/field), then replaces any previous map. 409 while processing.
+      parameters:
+        - name: format
+          in: query
+          required: true
+          schema: {type: string, enum: [ply, pcd, las]}
+      requestBody:
+        required: true
+        content:
+          application/octet-stream:
+            schema: {type: string, format: binary}
+      responses:
+        '200':
+          description: Accepted
+          content:
+            application/json:
+              schema:
+                type: object
+                properties:
+                  format: {type: string}
+                  points: {type: integer}
+                  has_intensity: {type: boolean}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '404': {$ref: '#/components/responses/NotFound'}
+        '409': {$ref: '#/components/responses/Conflict'}
+        '413': {$ref: '#/components/responses/TooLarge'}
+  /api/v1/sessions/{sid}/cameras/{name}:
+    parameters:
+      - $ref: '#/components/parameters/sid'
+      - name: name
+        in: path
+        required: true
+        description: Camera name (letters, digits, '_', '-')
+        schema: {type: string}
+    put:
+      summary: Upload a camera (ROS camera_info YAML)
+      requestBody:
+        required: true
+        content:
+          application/x-yaml:
+            schema: {type: string}
+      responses:
+        '200':
+          description: Accepted
+          content:
+            application/json:
+              schema:
+                type: object
+                properties:
+                  name: {type: string}
+                  width: {type: integer}
+                  height: {type: integer}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '404': {$ref: '#/components/responses/NotFound'}
+        '409': {$ref: '#/components/responses/Conflict'}
+        '413': {$ref: '#/components/responses/TooLarge'}
+  /api/v1/sessions/{sid}/trajectory:
+    parameters:
+      - $ref: '#/components/parameters/sid'
+    put:
+      summary: Upload the TUM trajectory (timestamp tx ty tz qx qy qz qw of T_world_sensor)
+      requestBody:
+        required: true
+        content:
+          text/plain:
+            schema: {type: string}
+      responses:
+        '200':
+          description: Accepted
+          content:
+            application/json:
+              schema:
+                type: object
+                properties:
+                  poses: {type: integer}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '404': {$ref: '#/components/responses/NotFound'}
+        '409': {$ref: '#/components/responses/Conflict'}
+        '413': {$ref: '#/components/responses/TooLarge'}
+  /api/v1/sessions/{sid}/extrinsic:
+    parameters:
+      - $ref: '#/components/parameters/sid'
+    put:
+      summary: 'Upload the extrinsic guess (YAML: T_sensor_camera: [16 numbers, row-major])'
+      requestBody:
+        required: true
+        content:
+          application/x-yaml:
+            schema: {type: string}
+      responses:
+        '200':
+          description: Accepted
+          content:
+            application/json:
+              schema:
+                type: object
+                properties:
+                  T_sensor_camera: {$ref: '#/components/schemas/Matrix16'}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '404': {$ref: '#/components/responses/NotFound'}
+        '409': {$ref: '#/components/responses/Conflict'}
+        '413': {$ref: '#/components/responses/TooLarge'}
+  /api/v1/sessions/{sid}/images/{filename}:
+    parameters:
+      - $ref: '#/components/parameters/sid'
+      - name: filename
+        in: path
+        required: true
+        description: Plain file name (letters, digits, '.', '_', '-'; no path, no leading dot); 400 otherwise
+        schema: {type: string}
+    put:
+      summary: Upload one image (PNG or JPEG)
+      description: |
+        The image's index in the session (its report `image_id`) is its
+        upload order; uploading the same name again replaces it in place.
+        Give `pose` (the coarse T_world_camera) or `timestamp` (interpolated
+        in the trajectory at processing). The image must decode, and when its
+        camera is known its size must match (else the job fails with the error).
+      parameters:
+        - name: camera
+          in: query
+          required: false
+          description: The image's camera; may be omitted when the session has one camera
+          schema: {type: string}
+        - name: timestamp
+          in: query
+          required: false
+          schema: {type: number}
+        - name: pose
+          in: query
+          required: false
+          description: tx,ty,tz,qx,qy,qz,qw
+          schema: {type: string, example: '1.0,2.0,0.5,0,0,0,1'}
+      requestBody:
+        required: true
+        content:
+          image/png:
+            schema: {type: string, format: binary}
+          image/jpeg:
+            schema: {type: string, format: binary}
+      responses:
+        '200':
+          description: Accepted
+          content:
+            application/json:
+              schema:
+                type: object
+                properties:
+                  filename: {type: string}
+                  camera: {type: string}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '404': {$ref: '#/components/responses/NotFound'}
+        '409': {$ref: '#/components/responses/Conflict'}
+        '413': {$ref: '#/components/responses/TooLarge'}
+  /api/v1/sessions/{sid}/process:
+    parameters:
+      - $ref: '#/components/parameters/sid'
+    post:
+      summary: Queue one scene job per image plus the merge job
+      requestBody:
+        required: false
+        content:
+          application/json:
+            schema:
+              type: object
+              properties:
+                refine: {type: boolean, default: true}
+                merge: {type: string, enum: [reliability, first, mean], default: reliability}
+      responses:
+        '202':
+          description: Queued
+          content:
+            application/json:
+              schema:
+                type: object
+                properties:
+                  id: {type: string}
+                  run: {type: integer}
+                  jobs: {type: integer}
+                  refine: {type: boolean}
+                  merge: {type: string}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '404': {$ref: '#/components/responses/NotFound'}
+        '409': {$ref: '#/components/responses/Conflict'}
+  /api/v1/sessions/{sid}/jobs:
+    parameters:
+      - $ref: '#/components/parameters/sid'
+    get:
+      summary: The current run's jobs
+      responses:
+        '200':
+          description: Jobs in queue order
+          content:
+            application/json:
+              schema:
+                type: object
+                required: [jobs]
+                properties:
+                  jobs:
+                    type: array
+                    items: {$ref: '#/components/schemas/Job'}
+        '404': {$ref: '#/components/responses/NotFound'}
+  /api/v1/sessions/{sid}/images:
+    parameters:
+      - $ref: '#/components/parameters/sid'
+    get:
+      summary: The report of the last finished run (SPEC "Report")
+      description: Before a run finished, the uploaded images with `job_state` and `final` false.
+      responses:
+        '200':
+          description: The report
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/Report'}
+        '404': {$ref: '#/components/responses/NotFound'}
+  /api/v1/sessions/{sid}/export:
+    parameters:
+      - $ref: '#/components/parameters/sid'
+    get:
+      summary: Stream the colored map
+      description: |
+        ply is the SPEC's colored.ply, byte for byte what `limner colorize`
+        writes for the same bundle. pcd is binary PCD with fields x y z rgb
+        source_index image_id score. las is not in this build (400). Range
+        requests are answered with 206.
+      parameters:
+        - name: format
+          in: query
+          required: false
+          schema: {type: string, enum: [ply, pcd, las], default: ply}
+      responses:
+        '200':
+          description: The colored map
+          content:
+            application/octet-stream:
+              schema: {type: string, format: binary}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '404': {$ref: '#/components/responses/NotFound'}
+        '409': {$ref: '#/components/responses/Conflict'}
+  /api/v1/sessions/{sid}/points/{source_index}/provenance:
+    parameters:
+      - $ref: '#/components/parameters/sid'
+      - name: source_index
+        in: path
+        required: true
+        schema: {type: integer, minimum: 0}
+    get:
+      summary: A point, every color candidate and which one was chosen
+      responses:
+        '200':
+          description: Provenance
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/Provenance'}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '404': {$ref: '#/components/responses/NotFound'}
+        '409': {$ref: '#/components/responses/Conflict'}
+  /api/v1/sessions/{sid}/points/nearest:
+    parameters:
+      - $ref: '#/components/parameters/sid'
+    get:
+      summary: The map point nearest to (x, y, z) (world frame)
+      parameters:
+        - {name: x, in: query, required: true, schema: {type: number}}
+        - {name: y, in: query, required: true, schema: {type: number}}
+        - {name: z, in: query, required: true, schema: {type: number}}
+      responses:
+        '200':
+          description: The nearest point
+          content:
+            application/json:
+              schema:
+                type: object
+                properties:
+                  source_index: {type: integer}
+                  position: {$ref: '#/components/schemas/Vector3'}
+                  distance: {type: number}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '404': {$ref: '#/components/responses/NotFound'}
+        '409': {$ref: '#/components/responses/Conflict'}
+  /healthz:
+    get:
+      summary: Liveness
+      responses:
+        '200': {$ref: '#/components/responses/Health'}
+  /api/v1/healthz:
+    get:
+      summary: Liveness (same as /healthz)
+      responses:
+        '200': {$ref: '#/components/responses/Health'}
+  /metrics:
+    get:
+      summary: Prometheus text format
+      description: |
+        limnerd_http_requests_total{route,method,status},
+        limnerd_http_request_duration_seconds (histogram by route),
+        limnerd_jobs{state}, limnerd_points_colored, limnerd_sessions.
+      responses:
+        '200': {$ref: '#/components/responses/Metrics'}
+  /api/v1/metrics:
+    get:
+      summary: Prometheus text format (same as /metrics)
+      responses:
+        '200': {$ref: '#/components/responses/Metrics'}
+  /:
+    get:
+      summary: The web viewer (a placeholder page listing the sessions until the viewer lands)
+      parameters:
+        - name: session
+          in: query
+          required: false
+          schema: {type: string}
+      responses:
+        '200':
+          description: HTML
+          content:
+            text/html:
+              schema: {type: string}
+components:
+  securitySchemes:
+    bearer:
+      type: http
+      scheme: bearer
+  parameters:
+    sid:
+      name: sid
+      in: path
+      required: true
+      description: Session id (16 hex digits)
+      schema: {type: string}
+  responses:
+    BadRequest:
+      description: Bad input; the message names the file, field, line or byte
+      content:
+        application/json:
+          schema: {$ref: '#/components/schemas/Error'}
+    Unauthorized:
+      description: Missing or wrong bearer token
+      content:
+        application/json:
+          schema: {$ref: '#/components/schemas/Error'}
+    NotFound:
+      description: Unknown session, point or route
+      content:
+        application/json:
+          schema: {$ref: '#/components/schemas/Error'}
+    Conflict:
+      description: The session's state forbids this now (processing, or no result yet)
+      content:
+        application/json:
+          schema: {$ref: '#/components/schemas/Error'}
+    TooLarge:
+      description: The body exceeds the route's limit
+      content:
+        application/json:
+          schema: {$ref: '#/components/schemas/Error'}
+    Health:
+      description: Alive
+      content:
+        application/json:
+          schema:
+            type: object
+            properties:
+              status: {type: string, enum: [ok]}
+    Metrics:
+      description: Metrics
+      content:
+        text/plain:
+          schema: {type: string}
+  schemas:
+    Error:
+      type: object
+      required: [error]
+      properties:
+        error:
+          type: object
+          required: [code, message]
+          properties:
+            code: {type: string, example: bad_request}
+            message: {type: string}
+            request_id: {type: string}
+    Vector3:
+      type: array
+      items: {type: number}
+      minItems: 3
+      maxItems: 3
+    Matrix16:
+      type: array
+      description: 4x4 row-major
+      items: {type: number}
+      minItems: 16
+      maxItems: 16
+    Session:
+      type: object
+      required: [id, name, state, jobs]
+      properties:
+        id: {type: string}
+        name: {type: string}
+        created: {type: number, description: Unix time}
+        state: {type: string, enum: [empty, ready, processing, done, failed]}
+        map:
+          nullable: true
+          type: object
+          properties:
+            format: {type: string}
+            points: {type: integer}
+        points: {type: integer}
+        cameras:
+          type: array
+          items:
+            type: object
+            properties:
+              name: {type: string}
+              width: {type: integer}
+              height: {type: integer}
+        images: {type: integer, description: number of uploaded images}
+        has_trajectory: {type: boolean}
+        has_extrinsic: {type: boolean}
+        run: {type: integer, description: processing runs started}
+        jobs:
+          type: object
+          properties:
+            queued: {type: integer}
+            running: {type: integer}
+            done: {type: integer}
+            failed: {type: integer}
+            total: {type: integer}
+        progress: {type: number, minimum: 0, maximum: 1}
+        colored: {type: integer}
+        error: {type: string, description: why the merge failed}
+    Job:
+      type: object
+      required: [id, state]
+      properties:
+        id: {type: integer}
+        kind: {type: string, enum: [image, merge]}
+        state: {type: string, enum: [queued, running, done, failed]}
+        progress: {type: number}
+        error: {type: string, nullable: true}
+        image: {type: string}
+        image_index: {type: integer}
+        run: {type: integer}
+        attempts: {type: integer, description: 2+ when a restart re-ran it}
+        created: {type: number}
+        started: {type: number}
+        finished: {type: number}
+    ReportImage:
+      type: object
+      required: [name, status]
+      properties:
+        name: {type: string}
+        camera: {type: string}
+        status: {type: string, enum: [refined, coarse, failed]}
+        message: {type: string}
+        T_world_camera: {$ref: '#/components/schemas/Matrix16'}
+        T_world_camera_coarse: {$ref: '#/components/schemas/Matrix16'}
+        reprojection_error_px: {type: number}
+        points_colored: {type: integer}
+        scene_points: {type: integer}
+        candidates: {type: integer}
+        exposure_gain: {type: number}
+        time_ms: {type: number}
+        alignment: {type: object, description: what the refinement saw and decided}
+        job_state: {type: string, description: only before the run finished}
+    Report:
+      type: object
+      required: [images]
+      properties:
+        images:
+          type: array
+          items: {$ref: '#/components/schemas/ReportImage'}
+        points: {type: integer}
+        colored: {type: integer}
+        merge: {type: string}
+        final: {type: boolean, description: false before the run finished}
+    Candidate:
+      type: object
+      properties:
+        image_id: {type: integer}
+        image: {type: string}
+        pixel: {type: array, items: {type: number}, minItems: 2, maxItems: 2}
+        color: {type: array, items: {type: integer}, description: as sampled}
+        color_compensated: {type: array, items: {type: integer}, description: after exposure gain}
+        exposure_gain: {type: number}
+        incidence_deg: {type: number}
+        range_m: {type: number}
+        reprojection_error_px: {type: number}
+        score: {type: number}
+        at_depth_edge: {type: boolean}
+        near_border: {type: boolean}
+        chosen: {type: boolean}
+    Provenance:
+      type: object
+      properties:
+        source_index: {type: integer}
+        position: {$ref: '#/components/schemas/Vector3'}
+        rgb: {type: array, items: {type: integer}, description: the exported color}
+        image_id: {type: integer, description: -1 when not colored}
+        image: {type: string, nullable: true}
+        score: {type: number}
+        merge: {type: string}
+        candidates:
+          type: array
+          items: {$ref: '#/components/schemas/Candidate'}

@@ -1,0 +1,141 @@
+#include "server/daemon/router.h"
+
+#include <cstdio>
+#include <nlohmann/json.hpp>
+#include <regex>
+
+#include "engine/core/check.h"
+#include "server/daemon/api_error.h"
+#include "server/daemon/auth.h"
+#include "server/daemon/upload.h"
+#include "storage/errors.h"
+
+namespace limner::daemon {
+namespace {
+
+// {sid} and {source_index} are one path segment; {name} and {filename} take
+// the rest of the path so that names with slashes reach the handler and get
+// a 400 naming them instead of a bare 404.
+std::string ToRegex(const std::string& path) {
+  std::string out;
+  for (size_t i = 0; i < path.size(); ++i) {
+    if (path[i] == '{') {
+      const size_t end = path.find('}', i);
+      const std::string name = path.substr(i + 1, end - i - 1);
+      out += (name == "name" || name == "filename") ? "(.+)" : "([^/]+)";
+      i = end;
+    } else if (std::string(".+*?()[]^$|\\").find(path[i]) != std::string::npos) {
+      out += '\\';
+      out += path[i];
+    } else {
+      out += path[i];
+    }
+  }
+  return out;
+}
+
+}  // namespace
+
+RequestContext& CurrentRequest() {
+  thread_local RequestContext context;
+  return context;
+}
+
+std::string ErrorJson(const std::string& code, const std::string& message,
+                      const std::string& request_id) {
+  nlohmann::json j = {{"error", {{"code", code}, {"message", message}}}};
+  if (!request_id.empty()) j["error"]["request_id"] = request_id;
+  return j.dump();
+}
+
+std::string ClientMessage(const std::string& what) { return storage::UserMessage(what); }
+
+void DrainBody(const httplib::ContentReader& reader) {
+  uint64_t total = 0;
+  reader([&](const char*, size_t length) {
+    total += length;
+    return total <= (256ull << 20);
+  });
+}
+
+void SendJson(httplib::Response& res, int status, const std::string& body) {
+  res.status = status;
+  res.set_content(body, "application/json");
+}
+
+void SendError(httplib::Response& res, int status, const std::string& code,
+               const std::string& message) {
+  res.status = status;
+  res.set_content(ErrorJson(code, message, CurrentRequest().id), "application/json");
+}
+
+void Router::Add(const std::string& method, const std::string& path, RouteHandler handler) {
+  routes_.push_back({method, path});
+  const std::string route = method + " " + path;
+  const std::string token = token_;
+  auto run = [route, handler, token](const httplib::Request& req, httplib::Response& res,
+                                     const httplib::ContentReader* reader) {
+    CurrentRequest().route = route;
+    try {
+      if (!token.empty() && ChangesState(req.method) &&
+          !BearerMatches(req.get_header_value("Authorization"), token)) {
+        res.set_header("WWW-Authenticate", "Bearer");
+        throw ApiError(
+            401, "unauthorized",
+            req.has_header("Authorization")
+                ? "wrong bearer token"
+                : "this daemon requires 'Authorization: Bearer <token>' for " + req.method);
+      }
+      handler(req, res, reader);
+    } catch (const ApiError& e) {
+      SendError(res, e.status(), e.code(), e.what());
+      if (e.status() == 413) res.set_header("Connection", "close");
+    } catch (const storage::NotFound& e) {
+      SendError(res, 404, "not_found", ClientMessage(e.what()));
+    } catch (const storage::Conflict& e) {
+      SendError(res, 409, "conflict", ClientMessage(e.what()));
+    } catch (const Error& e) {
+      SendError(res, 400, "bad_request", ClientMessage(e.what()));
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "rid=%s level=error route=\"%s\" internal error: %s\n",
+                   CurrentRequest().id.c_str(), route.c_str(), e.what());
+      SendError(res, 500, "internal",
+                "internal error (see the daemon log, request id " + CurrentRequest().id + ")");
+    }
+  };
+  const std::string pattern = ToRegex(path);
+  if (method == "GET") {
+    server_->Get(pattern, [run](const httplib::Request& req, httplib::Response& res) {
+      run(req, res, nullptr);
+    });
+  } else if (method == "DELETE") {
+    server_->Delete(pattern, [run](const httplib::Request& req, httplib::Response& res) {
+      run(req, res, nullptr);
+    });
+  } else if (method == "POST" || method == "PUT") {
+    auto with_body = [run](const httplib::Request& req, httplib::Response& res,
+                           const httplib::ContentReader& reader) {
+      bool consumed = false;
+      const httplib::ContentReader tracked(
+          [&](httplib::ContentReceiver receiver) {
+            consumed = true;
+            return reader(std::move(receiver));
+          },
+          [&](httplib::MultipartContentHeader header, httplib::ContentReceiver receiver) {
+            consumed = true;
+            return reader(std::move(header), std::move(receiver));
+          });
+      run(req, res, &tracked);
+      // Refused before reading (401, 404, 409, bad query): drop the body.
+      if (!consumed && HasBody(req)) DrainBody(reader);
+    };
+    if (method == "POST")
+      server_->Post(pattern, with_body);
+    else
+      server_->Put(pattern, with_body);
+  } else {
+    LIMNER_THROW("router: unsupported method " << method);
+  }
+}
+
+}  // namespace limner::daemon

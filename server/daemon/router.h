@@ -1,0 +1,58 @@
+// Registers routes on the httplib server from their OpenAPI path templates
+// ("/api/v1/sessions/{sid}") and keeps the table, so api/openapi.yaml can be
+// checked against exactly what the daemon serves. Every handler runs inside
+// one try/catch that turns exceptions into JSON errors: nothing internal
+// reaches the client, and one bad request cannot hurt another.
+#pragma once
+
+#include <httplib.h>
+
+#include <functional>
+#include <string>
+#include <vector>
+
+namespace limner::daemon {
+
+struct RouteInfo {
+  std::string method;  // GET, POST, PUT, DELETE
+  std::string path;    // OpenAPI template
+};
+
+// reader is non-null for methods with a body (POST, PUT): handlers stream it.
+using RouteHandler = std::function<void(const httplib::Request&, httplib::Response&,
+                                        const httplib::ContentReader* reader)>;
+
+// With a token, every POST, PUT and DELETE route checks it before running;
+// the check lives here rather than in httplib's pre-routing hook so that a
+// refused upload's body is still drained (see upload.cc).
+class Router {
+ public:
+  explicit Router(httplib::Server* server, std::string token = "")
+      : server_(server), token_(std::move(token)) {}
+  void Add(const std::string& method, const std::string& path, RouteHandler handler);
+  const std::vector<RouteInfo>& routes() const { return routes_; }
+
+ private:
+  httplib::Server* server_;
+  std::string token_;
+  std::vector<RouteInfo> routes_;
+};
+
+// Per request, on the worker thread that serves it (httplib runs the
+// pre-routing handler, the route and the logger on one thread).
+struct RequestContext {
+  std::string id;
+  std::string route = "unmatched";
+  double start = 0;
+};
+RequestContext& CurrentRequest();
+
+// Reads and drops what is left of a body (up to a cap) so that the
+// connection stays in sync for the client's next request.
+void DrainBody(const httplib::ContentReader& reader);
+
+void SendJson(httplib::Response& res, int status, const std::string& body);
+void SendError(httplib::Response& res, int status, const std::string& code,
+               const std::string& message);
+
+}  // namespace limner::daemon

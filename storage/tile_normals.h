@@ -1,0 +1,41 @@
+// Normals and point spacing per tile, estimated on the tile plus a halo of
+// points from its 26 neighbours, so points at a tile's edge get the same
+// neighbourhood as in the whole map (the k-NN search never sees the seam).
+// A separate stage from ingest (timed on its own); results go to
+// DIR/normals/<id>.bin.
+#pragma once
+
+#include <cstdint>
+#include <string>
+
+#include "engine/surface_geometry.h"
+
+namespace limner::storage {
+
+class TileStore;
+class TileCache;
+
+struct TileNormalOptions {
+  NormalOptions normals;
+  // Neighbour points within this distance of a tile's bounds join its fit;
+  // it must exceed the k-th neighbour distance for seam-free results.
+  double halo_m = 1.0;
+  void Validate() const;
+};
+
+struct TileNormalResult {
+  size_t tiles = 0;
+  uint64_t points = 0;
+  uint64_t halo_points = 0;
+  double seconds = 0;
+};
+
+// Reads tiles through the cache (each tile is also a neighbour of 26 others).
+TileNormalResult EstimateTileNormals(const TileStore& store, TileCache* cache,
+                                     const TileNormalOptions& options);
+
+// The tile as the per-image stages consume it: positions relative to the
+// tile origin, normals and spacing from EstimateTileNormals.
+SurfaceGeometry ReadTileGeometry(const TileStore& store, TileCache* cache, uint32_t tile_id);
+
+}  // namespace limner::storage

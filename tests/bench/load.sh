@@ -1,0 +1,61 @@
+#!/usr/bin/env bash
+# Load test for limnerd (not run by tests/run.sh): 8 concurrent uploads of a
+# 2M-point map while 200 concurrent clients issue GETs; prints upload times
+# and GET latency percentiles (p50/p99). Usage:
+#   LIMNER_BIN=build/bin tests/bench/load.sh [OUT_DIR]
+set -euo pipefail
+LIMNER_BIN="${LIMNER_BIN:-$(cd "$(dirname "$0")/../.." && pwd)/build/bin}"
+OUT="${1:-/tmp/limner_load}"
+PY=python3
+[ -x /usr/bin/python3 ] && PY=/usr/bin/python3
+mkdir -p "$OUT"
+[ -f "$OUT/bundle/map.ply" ] ||
+  "$LIMNER_BIN/limner" synth --out "$OUT/bundle" --points 2000000 --images 1 --quiet
+PORT=$($PY -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')
+URL="http://127.0.0.1:$PORT"
+rm -rf "$OUT/data"
+"$LIMNER_BIN/limnerd" --data "$OUT/data" --listen "127.0.0.1:$PORT" --http-threads 32 \
+  2>"$OUT/limnerd.log" &
+PID=$!
+trap 'kill $PID 2>/dev/null || true' EXIT
+for _ in $(seq 1 100); do curl -sf "$URL/healthz" >/dev/null && break; sleep 0.1; done
+SID=$("$LIMNER_BIN/limner" upload "$OUT/bundle" --server "$URL" 2>/dev/null | tail -1)
+
+$PY - "$URL" "$SID" "$LIMNER_BIN/limner" "$OUT/bundle" <<'PY'
+import subprocess, sys, threading, time, urllib.request
+url, sid, limner, bundle = sys.argv[1:5]
+stop = threading.Event()
+lat, errors = [], [0]
+lock = threading.Lock()
+def getter(i):
+    paths = ['/healthz', '/api/v1/sessions', f'/api/v1/sessions/{sid}', '/metrics']
+    k = 0
+    while not stop.is_set():
+        t0 = time.perf_counter()
+        try:
+            urllib.request.urlopen(url + paths[(i + k) % len(paths)], timeout=30).read()
+            with lock: lat.append(time.perf_counter() - t0)
+        except Exception:
+            with lock: errors[0] += 1
+        k += 1
+def uploader(results, i):
+    t0 = time.perf_counter()
+    r = subprocess.run([limner, 'upload', bundle, '--server', url], capture_output=True, text=True)
+    results[i] = (r.returncode, time.perf_counter() - t0)
+getters = [threading.Thread(target=getter, args=(i,)) for i in range(200)]
+for t in getters: t.start()
+results = [None] * 8
+t0 = time.perf_counter()
+ups = [threading.Thread(target=uploader, args=(results, i)) for i in range(8)]
+for t in ups: t.start()
+for t in ups: t.join()
+wall = time.perf_counter() - t0
+stop.set()
+for t in getters: t.join()
+lat.sort()
+q = lambda p: lat[min(len(lat) - 1, int(p * len(lat)))] * 1000
+print(f'uploads: 8 x 2M points in {wall:.1f} s wall, each {min(r[1] for r in results):.1f}-'
+      f'{max(r[1] for r in results):.1f} s, failures {sum(r[0] != 0 for r in results)}')
+print(f'GETs during uploads: {len(lat)} ok, {errors[0]} errors, p50 {q(0.5):.1f} ms, '
+      f'p99 {q(0.99):.1f} ms, max {lat[-1] * 1000:.1f} ms')
+PY
