@@ -34,8 +34,7 @@ double Median(std::vector<double> v) {
 // Mean pixel displacement between the projections of the points the
 // reference pose sees and the same points under the estimated pose.
 double ReprojectionDisplacement(const PointCloud& map, const Camera& camera,
-                                const Rigid3d& reference, const Rigid3d& estimate,
-                                int max_points) {
+                                const Rigid3d& reference, const Rigid3d& estimate, int max_points) {
   const Rigid3d ref_cw = reference.Inverse(), est_cw = estimate.Inverse();
   std::vector<size_t> inside;
   for (size_t i = 0; i < map.size(); ++i) {
@@ -70,7 +69,8 @@ std::string EvaluateColoring(const EvalOptions& options) {
   LIMNER_CHECK(truth.size() == map.size(), (gt / "colors.ply").string()
                                                << ": " << truth.size() << " rows but the map has "
                                                << map.size() << " points");
-  std::vector<double> visible_images = ReadPlyProperty((gt / "colors.ply").string(), "visible_images");
+  std::vector<double> visible_images =
+      ReadPlyProperty((gt / "colors.ply").string(), "visible_images");
   const ColoredCloud colored = ReadColoredPly(options.colored_path);
 
   // Color error over colored points; coverage over truly visible ones.
@@ -79,8 +79,8 @@ std::string EvaluateColoring(const EvalOptions& options) {
   for (size_t k = 0; k < colored.size(); ++k) {
     const uint32_t i = colored.source_index[k];
     LIMNER_CHECK(i < map.size(), options.colored_path << ": row " << k << " has source_index " << i
-                                                       << " beyond the map's " << map.size()
-                                                       << " points");
+                                                      << " beyond the map's " << map.size()
+                                                      << " points");
     image_of[i] = colored.image_id.empty() ? 0 : colored.image_id[k];
     rgb_of[i] = colored.rgb[k];
   }
@@ -149,8 +149,8 @@ std::string EvaluateColoring(const EvalOptions& options) {
     const Camera& camera = bundle.cameras.at(bt->second->camera);
     const double r = RotationDistanceDeg(ref.pose.rotation, it->second.rotation);
     const double t = (ref.pose.translation - it->second.translation).norm() * 100.0;
-    const double d = ReprojectionDisplacement(map, camera, ref.pose, it->second,
-                                              options.max_points_per_image);
+    const double d =
+        ReprojectionDisplacement(map, camera, ref.pose, it->second, options.max_points_per_image);
     rot.push_back(r), trans.push_back(t), disp.push_back(d);
     nlohmann::json j = {{"name", ref.name},
                         {"rotation_error_deg", r},

@@ -1,7 +1,7 @@
 #include "engine/exposure.h"
 
-#include <algorithm>
 #include <Eigen/Dense>
+#include <algorithm>
 #include <cmath>
 #include <unordered_map>
 

@@ -40,13 +40,12 @@ inline void SampleRgbFixedPoint(const ImageView& image, float u, float v, uint8_
 // cannot skip the rational denominator when it is 1), then a compaction
 // pass keeps the points inside the image.
 template <bool kRational>
-size_t ProjectPolynomial(const Scene& scene, const Camera& camera,
-                         const Rigid3d& world_from_camera, const VisibilityOptions& options,
-                         ProjectedPoints* out, DepthBuffer* zbuf) {
+size_t ProjectPolynomial(const Scene& scene, const Camera& camera, const Rigid3d& world_from_camera,
+                         const VisibilityOptions& options, ProjectedPoints* out,
+                         DepthBuffer* zbuf) {
   const float fx = camera.fx, fy = camera.fy, cx = camera.cx, cy = camera.cy;
-  const float k1 = camera.dist[0], k2 = camera.dist[1], p1 = camera.dist[2],
-              p2 = camera.dist[3], k3 = camera.dist[4], k4 = camera.dist[5],
-              k5 = camera.dist[6], k6 = camera.dist[7];
+  const float k1 = camera.dist[0], k2 = camera.dist[1], p1 = camera.dist[2], p2 = camera.dist[3],
+              k3 = camera.dist[4], k4 = camera.dist[5], k5 = camera.dist[6], k6 = camera.dist[7];
   const float max_r2 = static_cast<float>(std::min(camera.max_r2, 1e30));
   const Rigid3d camera_from_world = world_from_camera.Inverse();
   const Eigen::Matrix3f R = camera_from_world.rotation.toRotationMatrix().cast<float>();
@@ -113,7 +112,9 @@ size_t ProjectPolynomial(const Scene& scene, const Camera& camera,
 
 struct GenericProjector {
   const Camera& camera;
-  bool operator()(const Eigen::Vector3f& pc, float* uv) const { return camera.Project(pc.data(), uv); }
+  bool operator()(const Eigen::Vector3f& pc, float* uv) const {
+    return camera.Project(pc.data(), uv);
+  }
 };
 
 template <typename Projector>
@@ -145,8 +146,7 @@ size_t ProjectWith(const Projector& project, const Scene& scene, const Camera& c
     out->splat_px[m] = splat_k * spacing[i] / pc.z();
     out->range[m] = range;
     // An undetermined (zero) normal counts as grazing.
-    out->cos_incidence[m] =
-        std::min(1.0f, std::fabs(normals[i].dot(ray)) / std::max(range, 1e-6f));
+    out->cos_incidence[m] = std::min(1.0f, std::fabs(normals[i].dot(ray)) / std::max(range, 1e-6f));
     out->scene_index[m] = static_cast<uint32_t>(i);
     if (zbuf) zbuf->SplatPoint(uv[0], uv[1], pc.z(), out->splat_px[m]);
     ++m;
@@ -157,8 +157,7 @@ size_t ProjectWith(const Projector& project, const Scene& scene, const Camera& c
 }  // namespace
 
 void ProjectScene(const Scene& scene, const Camera& camera, const Rigid3d& world_from_camera,
-                  const VisibilityOptions& options, ProjectedPoints* out,
-                  DepthBuffer* splat_into) {
+                  const VisibilityOptions& options, ProjectedPoints* out, DepthBuffer* splat_into) {
   const size_t n = scene.size();
   // Sized once and trimmed at the end: push_back's checks cost more than the math.
   out->u.resize(n), out->v.resize(n), out->z.resize(n), out->splat_px.resize(n);
@@ -207,7 +206,8 @@ void ColorizeImage(const Scene& scene, const Camera& camera, const Rigid3d& worl
     if (k + kPrefetchAhead < pts.size()) {
       const float pu = pts.u[k + kPrefetchAhead], pv = pts.v[k + kPrefetchAhead];
       __builtin_prefetch(depth_data + zbuf.cell_of(pu, pv));
-      const uint8_t* px = image.data + static_cast<size_t>(pv) * image.step + static_cast<size_t>(pu) * 3;
+      const uint8_t* px =
+          image.data + static_cast<size_t>(pv) * image.step + static_cast<size_t>(pu) * 3;
       __builtin_prefetch(px);
       __builtin_prefetch(px + image.step);
     }

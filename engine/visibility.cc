@@ -56,8 +56,7 @@ void DepthBuffer::ComputeEdgeMask() {
       const float t = threshold(depth_[c]);
       bool is_edge = false;
       if (x > 0 && x + 1 < cols_) is_edge |= std::fabs(w[c - 1] - 2 * w[c] + w[c + 1]) > t;
-      if (y > 0 && y + 1 < rows_)
-        is_edge |= std::fabs(w[c - cols_] - 2 * w[c] + w[c + cols_]) > t;
+      if (y > 0 && y + 1 < rows_) is_edge |= std::fabs(w[c - cols_] - 2 * w[c] + w[c + cols_]) > t;
       raw[c] = is_edge;
     }
   }
@@ -72,14 +71,16 @@ void DepthBuffer::ComputeEdgeMask() {
   for (int y = 0; y < rows_; ++y) {
     for (int x = 0; x < cols_; ++x) {
       if (!raw[y * cols_ + x]) continue;
-      for (int dx = std::max(0, x - r); dx <= std::min(cols_ - 1, x + r); ++dx) tmp[y * cols_ + dx] = 1;
+      for (int dx = std::max(0, x - r); dx <= std::min(cols_ - 1, x + r); ++dx)
+        tmp[y * cols_ + dx] = 1;
     }
   }
   std::fill(edge_.begin(), edge_.end(), 0);
   for (int y = 0; y < rows_; ++y) {
     for (int x = 0; x < cols_; ++x) {
       if (!tmp[y * cols_ + x]) continue;
-      for (int dy = std::max(0, y - r); dy <= std::min(rows_ - 1, y + r); ++dy) edge_[dy * cols_ + x] = 1;
+      for (int dy = std::max(0, y - r); dy <= std::min(rows_ - 1, y + r); ++dy)
+        edge_[dy * cols_ + x] = 1;
     }
   }
 }

@@ -15,15 +15,15 @@
 namespace limner {
 
 struct VisibilityOptions {
-  int cell_px = 2;                 // z-buffer cell size in pixels
-  float splat_scale = 0.75f;       // splat radius = splat_scale * spacing * f / z
-  int max_splat_cells = 12;        // caps the splat of very close points
-  float depth_tolerance_m = 0.15f; // a point is hidden if something is nearer by more than
+  int cell_px = 2;                    // z-buffer cell size in pixels
+  float splat_scale = 0.75f;          // splat radius = splat_scale * spacing * f / z
+  int max_splat_cells = 12;           // caps the splat of very close points
+  float depth_tolerance_m = 0.15f;    // a point is hidden if something is nearer by more than
   float depth_tolerance_rel = 0.02f;  // tol = abs + rel * range + slope term
-  float edge_jump_m = 0.3f;        // depth steps larger than this (+ rel * z) are edges
+  float edge_jump_m = 0.3f;           // depth steps larger than this (+ rel * z) are edges
   float edge_jump_rel = 0.05f;
-  int edge_dilate_cells = 1;       // grows the edge mask on both sides
-  float border_px = 16.0f;         // candidates this close to the border are flagged
+  int edge_dilate_cells = 1;  // grows the edge mask on both sides
+  float border_px = 16.0f;    // candidates this close to the border are flagged
   void Validate() const;
 };
 
@@ -31,9 +31,9 @@ struct VisibilityOptions {
 struct ProjectedPoints {
   template <typename T>
   using Array = std::vector<T, DefaultInitAllocator<T>>;
-  Array<float> u, v, z;      // pixel and depth (camera z)
-  Array<float> splat_px;     // splat radius in pixels
-  Array<float> range;        // distance to the camera centre
+  Array<float> u, v, z;        // pixel and depth (camera z)
+  Array<float> splat_px;       // splat radius in pixels
+  Array<float> range;          // distance to the camera centre
   Array<float> cos_incidence;  // |cos| of the angle between normal and ray
   Array<uint32_t> scene_index;
   void clear() {
@@ -88,7 +88,7 @@ class DepthBuffer {
   float inv_cell_ = 1;
   std::vector<float> depth_;
   std::vector<uint8_t> edge_;
-  std::vector<float> inverse_depth_;     // scratch of ComputeEdgeMask
+  std::vector<float> inverse_depth_;    // scratch of ComputeEdgeMask
   std::vector<uint8_t> raw_, dilated_;  // scratch of ComputeEdgeMask
 };
 

@@ -31,22 +31,22 @@ namespace internal {
 
 // LIMNER_CHECK(cond) << "context"; is not possible with exceptions without a
 // temporary, so the message is a stream expression passed as a second argument.
-#define LIMNER_CHECK(cond, msg)                                                    \
-  do {                                                                             \
-    if (!(cond)) {                                                                 \
-      std::ostringstream limner_check_stream_;                                     \
-      limner_check_stream_ << msg;                                                 \
-      ::limner::internal::ThrowCheckFailure(__FILE__, __LINE__, #cond,             \
-                                            limner_check_stream_.str());           \
-    }                                                                              \
+#define LIMNER_CHECK(cond, msg)                                          \
+  do {                                                                   \
+    if (!(cond)) {                                                       \
+      std::ostringstream limner_check_stream_;                           \
+      limner_check_stream_ << msg;                                       \
+      ::limner::internal::ThrowCheckFailure(__FILE__, __LINE__, #cond,   \
+                                            limner_check_stream_.str()); \
+    }                                                                    \
   } while (false)
 
 // For input errors the message alone matters to users (it names file, line or
 // byte offset); the source location is kept for developers at the end.
-#define LIMNER_THROW(msg)                                                          \
-  do {                                                                             \
-    std::ostringstream limner_check_stream_;                                       \
-    limner_check_stream_ << msg;                                                   \
-    ::limner::internal::ThrowCheckFailure(__FILE__, __LINE__, nullptr,             \
-                                          limner_check_stream_.str());             \
+#define LIMNER_THROW(msg)                                              \
+  do {                                                                 \
+    std::ostringstream limner_check_stream_;                           \
+    limner_check_stream_ << msg;                                       \
+    ::limner::internal::ThrowCheckFailure(__FILE__, __LINE__, nullptr, \
+                                          limner_check_stream_.str()); \
   } while (false)

@@ -684,8 +684,9 @@ const char* AxisName(int axis) { return axis == 0 ? "x" : axis == 1 ? "y" : "z";
   int axis = 0;
   while (axis < 2 && std::isfinite(p[axis])) ++axis;
   LIMNER_THROW(s.path() << ": vertex " << vertex << " (byte offset " << vertex_offset
-                        << "): coordinate " << AxisName(axis) << " is " << NonFiniteName(p[axis]) << " (at byte "
-                        << vertex_offset + xyz[axis].offset << "); coordinates must be finite");
+                        << "): coordinate " << AxisName(axis) << " is " << NonFiniteName(p[axis])
+                        << " (at byte " << vertex_offset + xyz[axis].offset
+                        << "); coordinates must be finite");
 }
 
 [[noreturn]] void ThrowNonFiniteAscii(const PlyVertexStream& s, uint64_t vertex, uint64_t line,

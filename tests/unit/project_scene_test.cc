@@ -71,7 +71,8 @@ TEST(ProjectScene, RationalPolynomialMatchesCameraProject) {
 }
 
 TEST(ProjectScene, EquidistantMatchesCameraProject) {
-  ExpectMatchesReference(MakeCamera(DistortionModel::kEquidistant, {0.05, -0.01, 0.002, 0, 0, 0, 0, 0}));
+  ExpectMatchesReference(
+      MakeCamera(DistortionModel::kEquidistant, {0.05, -0.01, 0.002, 0, 0, 0, 0, 0}));
 }
 
 }  // namespace

@@ -111,7 +111,8 @@ TEST(Merge, ReliabilityIsOrderIndependent) {
 }
 
 TEST(Merge, GainsDivideColors) {
-  const MergedColors m = MergeCandidates(3, ThreeViews(), {1.0f, 2.0f, 1.0f}, MergeMode::kReliability);
+  const MergedColors m =
+      MergeCandidates(3, ThreeViews(), {1.0f, 2.0f, 1.0f}, MergeMode::kReliability);
   EXPECT_EQ(m.rgb[0][0], 100);  // 200 / 2
   EXPECT_THROW(MergeCandidates(3, ThreeViews(), {1.0f}, MergeMode::kMean), Error);
 }

@@ -46,7 +46,7 @@ ColorRun Colorize(const Scene& scene, const ImageColorizerOptions& options = {})
 
 TEST(Visibility, SparsePointsBehindAWallAreHidden) {
   Scene scene;
-  AddPlane(&scene, 10.0f, 20.0f, 0.25f, 0);     // background, sparse
+  AddPlane(&scene, 10.0f, 20.0f, 0.25f, 0);  // background, sparse
   const uint32_t wall_first = static_cast<uint32_t>(scene.size());
   AddPlane(&scene, 4.0f, 0.8f, 0.1f, 1000000);  // a small wall in front, also sparse
   const ColorRun r = Colorize(scene);
@@ -140,7 +140,8 @@ TEST(Visibility, SlantedGroundIsNotSelfOccluded) {
 TEST(Visibility, SamplesBilinearly) {
   std::vector<uint8_t> px(4 * 4 * 3, 0);
   for (int y = 0; y < 4; ++y)
-    for (int x = 0; x < 4; ++x) px[(y * 4 + x) * 3 + 2] = static_cast<uint8_t>(x * 10);  // red = 10x
+    for (int x = 0; x < 4; ++x)
+      px[(y * 4 + x) * 3 + 2] = static_cast<uint8_t>(x * 10);  // red = 10x
   const ImageView view{px.data(), 4, 4, 12};
   float rgb[3];
   view.SampleRgb(1.25f, 2.0f, rgb);
