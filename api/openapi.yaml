@@ -316,8 +316,9 @@ paths:
       description: |
         ply is the SPEC's colored.ply, byte for byte what `limner colorize`
         writes for the same bundle. pcd is binary PCD with fields x y z rgb
-        source_index image_id score. las is not in this build (400). Range
-        requests are answered with 206.
+        source_index image_id score. las is LAS 1.4 point format 7 (1 mm
+        scale, RGB) with source_index (u32), image_id (i32) and score (f32)
+        as Extra Bytes. Range requests are answered with 206.
       parameters:
         - name: format
           in: query

@@ -19,6 +19,7 @@
 #include "engine/core/bundle.h"
 #include "engine/core/camera_yaml.h"
 #include "engine/core/check.h"
+#include "engine/core/las_writer.h"
 #include "engine/core/ply_io.h"
 #include "engine/core/point_reader.h"
 #include "engine/core/pose_io.h"
@@ -862,7 +863,12 @@ std::string SessionStore::ExportPath(const std::string& sid, const std::string& 
     file.Commit();
     return pcd;
   }
-  LIMNER_THROW("export format '" << format << "' is not supported (use ply or pcd)");
+  if (format == "las") {
+    const std::string las = RunDir(sid, row.run) + "/colored.las";
+    if (!fs::is_regular_file(las, ec)) WriteColoredLas(las, ReadColoredPly(colored));
+    return las;
+  }
+  LIMNER_THROW("export format '" << format << "' is not supported (use ply, pcd or las)");
 }
 
 std::string SessionStore::ProvenanceJson(const std::string& sid, uint64_t index) {

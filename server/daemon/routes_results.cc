@@ -42,9 +42,6 @@ void AddResultRoutes(Router& router, DaemonContext& ctx) {
         if (format.empty()) format = "ply";
         if (format != "ply" && format != "pcd" && format != "las")
           throw ApiError(400, "bad_format", "query parameter 'format' must be ply, pcd or las");
-        if (format == "las")
-          throw ApiError(400, "unsupported_format",
-                         "export as LAS is not in this build yet: use format=ply or pcd");
         const std::string path = ctx.store->ExportPath(req.matches[1], format);
         auto file = std::make_shared<std::ifstream>(path, std::ios::binary);
         if (!*file) throw std::runtime_error(path + ": cannot open export");

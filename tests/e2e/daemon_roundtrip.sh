@@ -134,6 +134,28 @@ b = {t[6]: ((t[3] << 16) | (t[4] << 8) | t[5], t[7]) for t in struct.iter_unpack
 assert n == len(a) == len(b) and a == b, (n, len(a), len(b))
 print(f'ok: PCD export has the same {n} points and colors')
 PY
+# LAS export: 1.4 format 7 + Extra Bytes, same points, colors, provenance.
+curl -sf "$URL/api/v1/sessions/$SID/export?format=las" -o "$OUT/daemon.las"
+python3 - "$OUT/daemon.las" "$OUT/daemon.ply" <<'PY'
+import struct, sys
+las = open(sys.argv[1], 'rb').read()
+assert las[:4] == b'LASF' and las[24:26] == bytes([1, 4]) and las[104] == 7, las[:32]
+offset, = struct.unpack_from('<I', las, 96)
+record, = struct.unpack_from('<H', las, 105)
+scale = struct.unpack_from('<3d', las, 131); origin = struct.unpack_from('<3d', las, 155)
+n, = struct.unpack_from('<Q', las, 247)
+ply = open(sys.argv[2], 'rb').read()
+pend = ply.index(b'end_header\n') + len(b'end_header\n')
+b = {t[6]: t for t in struct.iter_unpack('<dddBBBIif', ply[pend:])}
+assert record == 48 and n == len(b) and len(las) == offset + n * record, (record, n, len(b))
+for k in range(n):
+    X, Y, Z = struct.unpack_from('<3i', las, offset + k * record)
+    r, g, bl, si, im, sc = struct.unpack_from('<3HIif', las, offset + k * record + 30)
+    p = b[si]
+    assert (r, g, bl) == (p[3] * 257, p[4] * 257, p[5] * 257) and im == p[7] and sc == p[8], (k, si)
+    assert abs(X * scale[0] + origin[0] - p[0]) < 6e-4 and abs(Z * scale[2] + origin[2] - p[2]) < 6e-4
+print(f'ok: LAS export has the same {n} points, colors and provenance fields')
+PY
 # Range requests on the export (viewers fetch parts).
 code=$(curl -s -o "$OUT/range.bin" -w '%{http_code}' -H 'Range: bytes=100-199' "$URL/api/v1/sessions/$SID/export")
 [ "$code" = 206 ] && cmp -s "$OUT/range.bin" <(tail -c +101 "$OUT/daemon.ply" | head -c 100) ||
