@@ -728,11 +728,7 @@ void SessionStore::RunImageJob(const JobRow& job) {
   std::shared_ptr<SessionData> data = Data(job.session);
   {
     std::lock_guard<std::mutex> lock(data->mutex);
-    if (!data->map) {
-      const SessionRow row = RequireSession(job.session);
-      data->map =
-          std::make_unique<PointCloud>(ReadMap(MapFile(SessionDir(job.session), row.map_format)));
-    }
+    LoadMapLocked(job.session, data.get());
     if (!data->prepared)
       data->prepared = std::make_unique<PreparedSession>(PrepareSession(*data->map, options));
     data->bytes = EstimateBytes(*data);
@@ -741,6 +737,13 @@ void SessionStore::RunImageJob(const JobRow& job) {
   const ImageResult r = limner::RunImageJob(*data->prepared, entry, cameras.at(entry.camera),
                                             job.image_index, options, &candidates);
   WriteCandidates(run_dir + "/img-" + std::to_string(job.image_index) + ".cand", r, candidates);
+}
+
+void SessionStore::LoadMapLocked(const std::string& sid, SessionData* data) {
+  if (data->map) return;
+  const SessionRow row = RequireSession(sid);
+  data->map = std::make_unique<PointCloud>(ReadMap(MapFile(SessionDir(sid), row.map_format)));
+  data->bytes = EstimateBytes(*data);
 }
 
 void SessionStore::RunMergeJob(const JobRow& job) {
@@ -753,12 +756,7 @@ void SessionStore::RunMergeJob(const JobRow& job) {
   std::shared_ptr<SessionData> data = Data(job.session);
   {
     std::lock_guard<std::mutex> lock(data->mutex);
-    if (!data->map) {
-      const SessionRow row = RequireSession(job.session);
-      data->map =
-          std::make_unique<PointCloud>(ReadMap(MapFile(SessionDir(job.session), row.map_format)));
-      data->bytes = EstimateBytes(*data);
-    }
+    LoadMapLocked(job.session, data.get());
   }
   const PointCloud& map = *data->map;
   ColorizeResult result;
@@ -939,8 +937,7 @@ std::string SessionStore::NearestJson(const std::string& sid, double x, double y
   if (row.map_format.empty()) throw Conflict("session '" + sid + "' has no map yet");
   std::shared_ptr<SessionData> data = Data(sid);
   std::lock_guard<std::mutex> lock(data->mutex);
-  if (!data->map)
-    data->map = std::make_unique<PointCloud>(ReadMap(MapFile(SessionDir(sid), row.map_format)));
+  LoadMapLocked(sid, data.get());
   if (!data->nearest) data->nearest = std::make_unique<NearestIndex>(data->map->positions);
   data->bytes = EstimateBytes(*data);
   const size_t i = data->nearest->Nearest(Eigen::Vector3d(x, y, z));

@@ -93,6 +93,8 @@ class SessionStore {
   std::string RunDir(const std::string& sid, int64_t run) const;
   std::shared_ptr<SessionData> Data(const std::string& sid);
   void DropData(const std::string& sid);
+  // Reads the session's map into `data` unless loaded; data->mutex held.
+  void LoadMapLocked(const std::string& sid, SessionData* data);
   void WorkerLoop();
   void RunImageJob(const JobRow& job);
   void RunMergeJob(const JobRow& job);

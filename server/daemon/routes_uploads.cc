@@ -51,20 +51,22 @@ void AddUploadRoutes(Router& router, DaemonContext& ctx) {
                ReceiveToFile(req, *reader, upload.path, ctx.max_text_bytes);
                SendJson(res, 200, ctx.store->InstallCamera(req.matches[1], name, upload.path));
              });
-  router.Add("PUT", "/api/v1/sessions/{sid}/trajectory",
-             [&ctx](const httplib::Request& req, httplib::Response& res,
-                    const httplib::ContentReader* reader) {
-               UploadFile upload{ctx.store->NewUploadPath(req.matches[1])};
-               ReceiveToFile(req, *reader, upload.path, ctx.max_text_bytes);
-               SendJson(res, 200, ctx.store->InstallTrajectory(req.matches[1], upload.path));
-             });
-  router.Add("PUT", "/api/v1/sessions/{sid}/extrinsic",
-             [&ctx](const httplib::Request& req, httplib::Response& res,
-                    const httplib::ContentReader* reader) {
-               UploadFile upload{ctx.store->NewUploadPath(req.matches[1])};
-               ReceiveToFile(req, *reader, upload.path, ctx.max_text_bytes);
-               SendJson(res, 200, ctx.store->InstallExtrinsic(req.matches[1], upload.path));
-             });
+  // The trajectory and the extrinsic guess: small text files, validated and
+  // installed by the store.
+  using Install = std::string (storage::SessionStore::*)(const std::string&, const std::string&);
+  for (const auto& [path, install] :
+       {std::pair<const char*, Install>{"/api/v1/sessions/{sid}/trajectory",
+                                        &storage::SessionStore::InstallTrajectory},
+        std::pair<const char*, Install>{"/api/v1/sessions/{sid}/extrinsic",
+                                        &storage::SessionStore::InstallExtrinsic}}) {
+    router.Add("PUT", path,
+               [&ctx, install = install](const httplib::Request& req, httplib::Response& res,
+                                         const httplib::ContentReader* reader) {
+                 UploadFile upload{ctx.store->NewUploadPath(req.matches[1])};
+                 ReceiveToFile(req, *reader, upload.path, ctx.max_text_bytes);
+                 SendJson(res, 200, ((*ctx.store).*install)(req.matches[1], upload.path));
+               });
+  }
   router.Add("PUT", "/api/v1/sessions/{sid}/images/{filename}",
              [&ctx](const httplib::Request& req, httplib::Response& res,
                     const httplib::ContentReader* reader) {
