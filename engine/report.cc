@@ -69,30 +69,14 @@ std::string ImageResultToJson(const ImageResult& r) {
                       {"reprojection_error_px", r.reprojection_error_px},
                       {"scene_points", r.scene_points},
                       {"candidates", r.candidates},
-                      {"time_ms", r.time_ms},
-                      {"alignment",
-                       {{"world_from_camera", ExactPose(a.world_from_camera)},
-                        {"status", a.status},
-                        {"reason", a.reason},
-                        {"reprojection_error_px", a.reprojection_error_px},
-                        {"score_before", a.score_before},
-                        {"score_after", a.score_after},
-                        {"edge_points", a.edge_points},
-                        {"depth_edge_points", a.depth_edge_points},
-                        {"intensity_edge_points", a.intensity_edge_points},
-                        {"image_edge_pixels", a.image_edge_pixels},
-                        {"inlier_fraction", a.inlier_fraction},
-                        {"condition", a.condition},
-                        {"seeds_tried", a.seeds_tried},
-                        {"nid_before", a.nid_before},
-                        {"nid_after", a.nid_after},
-                        {"nid_samples", a.nid_samples},
-                        {"nid_evaluations", a.nid_evaluations},
-                        {"time_ms", a.time_ms},
-                        {"time_edges_ms", a.time_edges_ms},
-                        {"time_search_ms", a.time_search_ms},
-                        {"time_refine_ms", a.time_refine_ms},
-                        {"time_nid_ms", a.time_nid_ms}}}};
+                      {"time_ms", r.time_ms}};
+  // The report's diagnostics plus what a job result needs to round-trip.
+  nlohmann::json aj = AlignmentJson(a);
+  aj["world_from_camera"] = ExactPose(a.world_from_camera);
+  aj["seeds_tried"] = a.seeds_tried;
+  aj["nid_samples"] = a.nid_samples;
+  aj["nid_evaluations"] = a.nid_evaluations;
+  j["alignment"] = std::move(aj);
   return j.dump();
 }
 
@@ -130,11 +114,12 @@ ImageResult ImageResultFromJson(const std::string& text, const std::string& sour
     a.nid_after = aj.at("nid_after").get<double>();
     a.nid_samples = aj.at("nid_samples").get<int>();
     a.nid_evaluations = aj.at("nid_evaluations").get<int>();
-    a.time_ms = aj.at("time_ms").get<double>();
-    a.time_edges_ms = aj.at("time_edges_ms").get<double>();
-    a.time_search_ms = aj.at("time_search_ms").get<double>();
-    a.time_refine_ms = aj.at("time_refine_ms").get<double>();
-    a.time_nid_ms = aj.at("time_nid_ms").get<double>();
+    const nlohmann::json& times = aj.at("time_ms");
+    a.time_ms = times.at("total").get<double>();
+    a.time_edges_ms = times.at("edges").get<double>();
+    a.time_search_ms = times.at("search").get<double>();
+    a.time_refine_ms = times.at("refine").get<double>();
+    a.time_nid_ms = times.at("nid").get<double>();
   } catch (const nlohmann::json::exception& e) {
     LIMNER_THROW(source << ": bad image result: " << e.what());
   }
