@@ -34,6 +34,23 @@ inline void SampleRgbFixedPoint(const ImageView& image, float u, float v, uint8_
   }
 }
 
+// What both projection loops need of a view, in the scene's float frame.
+struct SceneView {
+  Eigen::Matrix3f R;       // camera_from_world rotation
+  Eigen::Vector3f t;       // camera_from_world applied to the scene origin
+  Eigen::Vector3f centre;  // camera centre: range and incidence need no rotation
+  float max_u, max_v, splat_k;
+  SceneView(const Scene& scene, const Camera& camera, const Rigid3d& world_from_camera,
+            const VisibilityOptions& options) {
+    const Rigid3d camera_from_world = world_from_camera.Inverse();
+    R = camera_from_world.rotation.toRotationMatrix().cast<float>();
+    t = (camera_from_world * scene.origin).cast<float>();
+    centre = (world_from_camera.translation - scene.origin).cast<float>();
+    max_u = camera.width - 1, max_v = camera.height - 1;
+    splat_k = options.splat_scale * static_cast<float>(0.5 * (camera.fx + camera.fy));
+  }
+};
+
 // Plumb_bob and rational_polynomial lenses, the hot loop of every scene job:
 // blocks of points go through branch-free float loops the compiler
 // vectorizes (the generic templated Camera::Project is scalar double and
@@ -47,13 +64,10 @@ size_t ProjectPolynomial(const Scene& scene, const Camera& camera, const Rigid3d
   const float k1 = camera.dist[0], k2 = camera.dist[1], p1 = camera.dist[2], p2 = camera.dist[3],
               k3 = camera.dist[4], k4 = camera.dist[5], k5 = camera.dist[6], k6 = camera.dist[7];
   const float max_r2 = static_cast<float>(std::min(camera.max_r2, 1e30));
-  const Rigid3d camera_from_world = world_from_camera.Inverse();
-  const Eigen::Matrix3f R = camera_from_world.rotation.toRotationMatrix().cast<float>();
-  const Eigen::Vector3f t = (camera_from_world * scene.origin).cast<float>();
-  // The camera centre in the scene's frame: range and incidence need no rotation.
-  const Eigen::Vector3f c = (world_from_camera.translation - scene.origin).cast<float>();
-  const float max_u = camera.width - 1, max_v = camera.height - 1;
-  const float splat_k = options.splat_scale * static_cast<float>(0.5 * (camera.fx + camera.fy));
+  const SceneView view(scene, camera, world_from_camera, options);
+  const Eigen::Matrix3f& R = view.R;
+  const Eigen::Vector3f &t = view.t, &c = view.centre;
+  const float max_u = view.max_u, max_v = view.max_v, splat_k = view.splat_k;
   // Plain locals: the loop body must be free of anything the vectorizer
   // sees as control flow (Eigen accessors, std::min's references).
   const float r00 = R(0, 0), r01 = R(0, 1), r02 = R(0, 2), r10 = R(1, 0), r11 = R(1, 1),
@@ -123,13 +137,10 @@ size_t ProjectWith(const Projector& project, const Scene& scene, const Camera& c
                    ProjectedPoints* out, DepthBuffer* zbuf) {
   const size_t n = scene.size();
   size_t m = 0;
-  const Rigid3d camera_from_world = world_from_camera.Inverse();
-  const Eigen::Matrix3f R = camera_from_world.rotation.toRotationMatrix().cast<float>();
-  const Eigen::Vector3f t = (camera_from_world * scene.origin).cast<float>();
-  // The camera centre in the scene's frame: range and incidence need no rotation.
-  const Eigen::Vector3f centre = (world_from_camera.translation - scene.origin).cast<float>();
-  const float max_u = camera.width - 1, max_v = camera.height - 1;
-  const float splat_k = options.splat_scale * static_cast<float>(0.5 * (camera.fx + camera.fy));
+  const SceneView view(scene, camera, world_from_camera, options);
+  const Eigen::Matrix3f& R = view.R;
+  const Eigen::Vector3f &t = view.t, &centre = view.centre;
+  const float max_u = view.max_u, max_v = view.max_v, splat_k = view.splat_k;
   const Eigen::Vector3f* positions = scene.positions.data();
   const Eigen::Vector3f* normals = scene.normals.data();
   const float* spacing = scene.spacing.data();
