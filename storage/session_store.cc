@@ -376,6 +376,18 @@ std::string SessionStore::RunDir(const std::string& sid, int64_t run) const {
   return SessionDir(sid) + "/runs/" + std::to_string(run);
 }
 
+std::string SessionStore::TileStoreDir(const std::string& sid) {
+  RequireSession(sid);
+  return SessionDir(sid) + "/store";
+}
+
+std::string SessionStore::ImageFilePath(const std::string& sid, const std::string& filename) {
+  RequireSession(sid);
+  for (const ImageRow& image : catalog_->ListImages(sid))
+    if (image.filename == filename) return SessionDir(sid) + "/images/" + filename;
+  throw NotFound("image '" + filename + "' not found in session '" + sid + "'");
+}
+
 SessionRow SessionStore::RequireSession(const std::string& sid) {
   std::optional<SessionRow> row = catalog_->FindSession(sid);
   if (!row) throw NotFound("session '" + sid + "' not found");

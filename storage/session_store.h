@@ -79,6 +79,14 @@ class SessionStore {
   std::string ProvenanceJson(const std::string& sid, uint64_t source_index);
   std::string NearestJson(const std::string& sid, double x, double y, double z);
 
+  // The session's tile store directory (DATA/sessions/SID/store): tiles,
+  // LOD, candidates and merged colors once its map has been processed. The
+  // directory may not exist yet. Unknown sessions throw NotFound.
+  std::string TileStoreDir(const std::string& sid);
+  // The stored file of an uploaded image, by its upload name. Unknown
+  // sessions or images throw NotFound.
+  std::string ImageFilePath(const std::string& sid, const std::string& filename);
+
   // For /metrics.
   JobCounts AllJobCounts();
   int64_t PointsColored();
