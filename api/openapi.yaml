@@ -11,7 +11,9 @@ info:
     daemon's log line for the request. CORS is open (`*`); OPTIONS on any path
     answers the preflight with 204. Upload bodies are raw (not multipart) and
     limited per route, with or without Content-Length (413 past the limit).
-    The tiles routes arrive with the tile-store issue.
+    Viewers read a session's map from the tile routes (`/tiles/hierarchy.json`,
+    `/tiles/nodes/{key}.bin`), which answer 404 `no_tile_store` until the
+    session's tile store exists; `GET /` serves the web viewer.
 servers:
   - url: http://127.0.0.1:8080
 security:
@@ -374,6 +376,116 @@ paths:
         '400': {$ref: '#/components/responses/BadRequest'}
         '404': {$ref: '#/components/responses/NotFound'}
         '409': {$ref: '#/components/responses/Conflict'}
+  /api/v1/sessions/{sid}/tiles/hierarchy.json:
+    parameters:
+      - $ref: '#/components/parameters/sid'
+    get:
+      summary: The LOD octree of the session's map (Potree-like, EPT keys D-X-Y-Z)
+      description: |
+        The cube over the map (root spacing = cube_size / grid, halving per
+        level) and every node: key, point count, tight world bounds, child
+        keys and `version`, which changes whenever the colors of a tile the
+        node covers change (so a viewer polling this while the session
+        processes refetches exactly the changed nodes). Node points add up:
+        a node holds the points that none of its ancestors hold. ETag +
+        `Cache-Control: no-cache`; If-None-Match answers 304. gzip when
+        accepted.
+      responses:
+        '200':
+          description: The hierarchy
+          headers:
+            ETag: {schema: {type: string}}
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/TileHierarchy'}
+        '304': {description: Not modified (If-None-Match matched)}
+        '404':
+          description: Unknown session, or `no_tile_store` ("session has no tile store yet"), or `no_lod`
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/Error'}
+  /api/v1/sessions/{sid}/tiles/nodes/{key}.bin:
+    parameters:
+      - $ref: '#/components/parameters/sid'
+      - name: key
+        in: path
+        required: true
+        description: Node key D-X-Y-Z from hierarchy.json
+        schema: {type: string, pattern: '^[0-9]+-[0-9]+-[0-9]+-[0-9]+$'}
+    get:
+      summary: One LOD node's points, compact binary, colored in one merge mode
+      description: |
+        Little endian. Header (64 bytes): `char magic[4] = "LMN1"`, `u32 n`,
+        `u32 flags` (bit 0: some point colored), `u32 header_bytes = 64`,
+        `f64 origin[3]` (the node cube's minimum corner, world frame),
+        `f64 scale`, `u32 colored`, `u32 reserved[3]`. Then, each array
+        starting at a multiple of 4 bytes (zero padded): `u16 q[3n]`
+        (position = origin + q * scale, i.e. relative to the node so
+        UTM-sized maps keep mm precision in float32), `u8 rgb[3n]`
+        (uncolored points: intensity gray), `u16 image_id[n]` (index into
+        the report's images; 65535 = not colored), `u8 score[n]` (score *
+        255), `u32 source_index[n]`. 16 bytes a point. The score heat map
+        and source-image views are derived from score and image_id by the
+        client. Strong ETag per node version and mode; If-None-Match answers
+        304. With `v` equal to the node's current version (hierarchy.json)
+        the answer is `Cache-Control: public, max-age=31536000, immutable`,
+        otherwise `no-cache`. gzip (Content-Encoding) when accepted and at
+        least 10 % smaller; Range requests get 206 on the identity bytes.
+        Encoded nodes are cached in memory (LRU, 64 MiB per session).
+      parameters:
+        - name: mode
+          in: query
+          required: false
+          schema: {type: string, enum: [reliability, first, mean], default: reliability}
+        - name: v
+          in: query
+          required: false
+          description: The node version from hierarchy.json (makes the URL cacheable)
+          schema: {type: string}
+      responses:
+        '200':
+          description: The node
+          headers:
+            ETag: {schema: {type: string}}
+            X-Node-Points: {schema: {type: integer}}
+          content:
+            application/octet-stream:
+              schema: {type: string, format: binary}
+        '206': {description: The requested byte range}
+        '304': {description: Not modified (If-None-Match matched)}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '404': {$ref: '#/components/responses/NotFound'}
+  /api/v1/sessions/{sid}/images/{name}/crop:
+    parameters:
+      - $ref: '#/components/parameters/sid'
+      - name: name
+        in: path
+        required: true
+        description: The image's upload file name
+        schema: {type: string}
+    get:
+      summary: A crop of a source image around one pixel, the pixel marked
+      description: |
+        size x size source pixels centred on (u, v) (OpenCV pixel
+        coordinates, as in provenance `pixel`), each drawn as zoom x zoom
+        pixels, the pixel ringed and cross-haired in red; outside the image
+        is gray. For the viewer's provenance panel.
+      parameters:
+        - {name: u, in: query, required: true, schema: {type: number}}
+        - {name: v, in: query, required: true, schema: {type: number}}
+        - {name: size, in: query, required: false, schema: {type: integer, minimum: 8, maximum: 512, default: 64}}
+        - {name: zoom, in: query, required: false, schema: {type: integer, minimum: 1, maximum: 16, default: 4}}
+        - {name: format, in: query, required: false, schema: {type: string, enum: [png, jpeg], default: png}}
+      responses:
+        '200':
+          description: The crop
+          content:
+            image/png:
+              schema: {type: string, format: binary}
+            image/jpeg:
+              schema: {type: string, format: binary}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '404': {$ref: '#/components/responses/NotFound'}
   /healthz:
     get:
       summary: Liveness
@@ -400,7 +512,11 @@ paths:
         '200': {$ref: '#/components/responses/Metrics'}
   /:
     get:
-      summary: The web viewer (a placeholder page listing the sessions until the viewer lands)
+      summary: The web viewer; `?session=SID` opens that session
+      description: |
+        web/ built into limnerd's --web-dir (default: web/dist of the source
+        tree beside the binary). Without a built viewer, a plain page listing
+        the sessions and saying how to build it.
       parameters:
         - name: session
           in: query
@@ -412,6 +528,23 @@ paths:
           content:
             text/html:
               schema: {type: string}
+  /assets/{filename}:
+    parameters:
+      - name: filename
+        in: path
+        required: true
+        schema: {type: string}
+    get:
+      summary: The viewer's bundle (JavaScript, CSS, source map), gzip when accepted
+      responses:
+        '200':
+          description: The file
+          content:
+            application/javascript:
+              schema: {type: string}
+            text/css:
+              schema: {type: string}
+        '404': {$ref: '#/components/responses/NotFound'}
 components:
   securitySchemes:
     bearer:
@@ -464,6 +597,35 @@ components:
         text/plain:
           schema: {type: string}
   schemas:
+    TileHierarchy:
+      type: object
+      required: [format, identity, geometry, points, nodes]
+      properties:
+        format: {type: integer, description: node binary format version (1)}
+        identity: {type: string, description: changes when the store is re-ingested}
+        geometry:
+          type: object
+          properties:
+            cube_origin: {$ref: '#/components/schemas/Vector3'}
+            cube_size: {type: number}
+            spacing: {type: number, description: root spacing = cube_size / grid}
+            grid: {type: integer}
+            tile_depth: {type: integer, description: depth at which a node is one store tile}
+        points: {type: integer}
+        tiles: {type: integer}
+        colored_tiles: {type: integer}
+        per_mode_colors: {type: boolean, description: first/mean are merged from stored candidates}
+        modes: {type: array, items: {type: string}}
+        nodes:
+          type: array
+          items:
+            type: object
+            properties:
+              key: {type: string, description: D-X-Y-Z}
+              points: {type: integer}
+              bounds: {type: array, items: {type: number}, minItems: 6, maxItems: 6, description: 'min x y z, max x y z (world)'}
+              children: {type: array, items: {type: string}}
+              version: {type: string}
     Error:
       type: object
       required: [error]

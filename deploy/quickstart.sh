@@ -11,6 +11,7 @@ limner_install_deps
 BUILD="${LIMNER_BUILD_DIR:-$LIMNER_ROOT/build}"
 mkdir -p "$BUILD"
 limner_build "$BUILD"
+limner_build_web  # web/dist: the viewer limnerd serves at /
 L="$BUILD/bin/limner"
 LIMNERD="$BUILD/bin/limnerd"
 

@@ -3,88 +3,120 @@
 #include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
-#include <unordered_map>
 
 #include "engine/core/check.h"
 #include "engine/scoring.h"
 
 namespace limner {
+namespace {
+
+// splitmix64's finalizer: a bijection, so distinct points never tie.
+uint64_t HashPoint(uint32_t point) {
+  uint64_t z = point + 0x9e3779b97f4a7c15ull;
+  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
+  z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
+  return z ^ (z >> 31);
+}
+
+}  // namespace
 
 void ExposureOptions::Validate() const {
   LIMNER_CHECK(min_shared_points >= 1, "exposure min_shared_points must be >= 1");
+  LIMNER_CHECK(max_pair_samples >= 1, "exposure max_pair_samples must be >= 1");
 }
 
-std::vector<float> EstimateExposureGains(size_t num_points,
-                                         const std::vector<CandidateList>& candidates,
-                                         const ExposureOptions& options) {
-  options.Validate();
-  const size_t num_images = candidates.size();
-  std::vector<float> gains(num_images, 1.0f);
-  if (!options.enabled || num_images < 2) return gains;
+bool UsableForExposure(const Candidate& c) {
+  if (c.flags) return false;
+  const int lum = (c.rgb[0] * 2 + c.rgb[1] * 5 + c.rgb[2]) / 8;
+  return lum >= 16 && lum <= 240;
+}
 
-  // Observations of points seen (cleanly, unsaturated) by at least two images,
-  // grouped per point in CSR form.
-  auto usable = [](const Candidate& c) {
-    if (c.flags) return false;
-    const int lum = (c.rgb[0] * 2 + c.rgb[1] * 5 + c.rgb[2]) / 8;
-    return lum >= 16 && lum <= 240;
-  };
-  std::vector<uint32_t> count(num_points + 1, 0);
-  for (const auto& list : candidates)
-    for (const Candidate& c : list)
-      if (usable(c)) ++count[c.point + 1];
-  std::vector<uint32_t> offset(num_points + 1, 0);
-  for (size_t p = 0; p < num_points; ++p)
-    offset[p + 1] = offset[p] + (count[p + 1] >= 2 ? count[p + 1] : 0);
-  struct Obs {
-    uint16_t image;
-    float log_lum;
-  };
-  std::vector<Obs> obs(offset[num_points]);
-  std::vector<uint32_t> fill(offset.begin(), offset.end() - 1);
-  for (size_t i = 0; i < num_images; ++i) {
-    for (const Candidate& c : candidates[i]) {
-      if (!usable(c) || count[c.point + 1] < 2) continue;
-      const float lum = 0.299f * c.rgb[0] + 0.587f * c.rgb[1] + 0.114f * c.rgb[2];
-      obs[fill[c.point]++] = {static_cast<uint16_t>(i), std::log(lum)};
+ExposureView MakeExposureView(const Candidate& c) {
+  const float lum = 0.299f * c.rgb[0] + 0.587f * c.rgb[1] + 0.114f * c.rgb[2];
+  return {c.image, std::log(lum)};
+}
+
+ExposurePairs::ExposurePairs(size_t num_images, const ExposureOptions& options)
+    : num_images_(num_images), options_(options) {
+  options_.Validate();
+}
+
+void ExposurePairs::AddSample(uint64_t key, Sample s, uint64_t shared) {
+  Pair& p = pairs_[key];
+  p.shared += shared;
+  // Bottom-k by hash: the kept set is the k smallest hashes of all samples,
+  // whatever order they arrive in.
+  if (p.samples.size() < options_.max_pair_samples) {
+    p.samples.push_back(s);
+    std::push_heap(p.samples.begin(), p.samples.end());
+  } else if (s.hash < p.samples.front().hash) {
+    std::pop_heap(p.samples.begin(), p.samples.end());
+    p.samples.back() = s;
+    std::push_heap(p.samples.begin(), p.samples.end());
+  }
+}
+
+void ExposurePairs::AddPoint(uint32_t point, const ExposureView* views, size_t count) {
+  if (count < 2) return;
+  const uint64_t hash = HashPoint(point);
+  // Every pair of views of one point gives a log-ratio of the two gains.
+  for (size_t a = 0; a < count; ++a) {
+    for (size_t b = a + 1; b < count; ++b) {
+      uint16_t i = views[a].image, j = views[b].image;
+      float r = views[a].log_lum - views[b].log_lum;
+      if (i == j) continue;
+      if (i > j) std::swap(i, j), r = -r;
+      AddSample(uint64_t(i) * num_images_ + j, {hash, r}, 1);
     }
   }
-  if (obs.empty()) return gains;
+}
 
-  // Every pair of views of one point gives a log-ratio of the two gains;
-  // the median per image pair resists points whose views disagree for other
+void ExposurePairs::Merge(ExposurePairs&& other) {
+  LIMNER_CHECK(other.num_images_ == num_images_, "ExposurePairs::Merge: image counts differ");
+  for (auto& [key, pair] : other.pairs_) {
+    Pair& mine = pairs_[key];
+    if (mine.samples.empty() && mine.shared == 0) {
+      mine = std::move(pair);
+      continue;
+    }
+    mine.shared += pair.shared;
+    for (const Sample& s : pair.samples) AddSample(key, s, 0);
+  }
+  other.pairs_.clear();
+}
+
+std::vector<float> ExposurePairs::Solve() const {
+  const size_t num_images = num_images_;
+  std::vector<float> gains(num_images, 1.0f);
+  // The median per image pair resists points whose views disagree for other
   // reasons (misregistration, occlusion mistakes, specular spots). A
   // weighted least-squares fit of log-gains to those medians, with their
   // mean fixed at 0, follows (direct solve: the system is images x images).
-  std::unordered_map<uint64_t, std::vector<float>> pair_ratios;
-  for (size_t p = 0; p < num_points; ++p) {
-    for (uint32_t a = offset[p]; a < offset[p + 1]; ++a) {
-      for (uint32_t b = a + 1; b < offset[p + 1]; ++b) {
-        uint16_t i = obs[a].image, j = obs[b].image;
-        float r = obs[a].log_lum - obs[b].log_lum;
-        if (i == j) continue;
-        if (i > j) std::swap(i, j), r = -r;
-        pair_ratios[uint64_t(i) * num_images + j].push_back(r);
-      }
-    }
-  }
+  // Pairs are visited in key order so the solve does not depend on hashing.
+  std::vector<uint64_t> keys;
+  for (const auto& kv : pairs_) keys.push_back(kv.first);
+  std::sort(keys.begin(), keys.end());
   std::vector<int> shared(num_images, 0);
   struct PairMedian {
     uint16_t i, j;
     double ratio, weight;
   };
   std::vector<PairMedian> pairs;
-  for (auto& [key, ratios] : pair_ratios) {
-    if (ratios.size() < static_cast<size_t>(options.min_shared_points) / 4 + 1) continue;
+  for (uint64_t key : keys) {
+    const Pair& p = pairs_.at(key);
+    if (p.shared < static_cast<size_t>(options_.min_shared_points) / 4 + 1) continue;
     const uint16_t i = static_cast<uint16_t>(key / num_images);
     const uint16_t j = static_cast<uint16_t>(key % num_images);
-    shared[i] += static_cast<int>(ratios.size());
-    shared[j] += static_cast<int>(ratios.size());
-    const double w = std::sqrt(static_cast<double>(ratios.size()));
+    shared[i] += static_cast<int>(p.shared);
+    shared[j] += static_cast<int>(p.shared);
+    const double w = std::sqrt(static_cast<double>(p.shared));
+    std::vector<float> ratios(p.samples.size());
+    for (size_t k = 0; k < ratios.size(); ++k) ratios[k] = p.samples[k].ratio;
     pairs.push_back({i, j, Quantile(std::move(ratios), 0.5), w});
   }
+  if (pairs.empty()) return gains;
   std::vector<bool> estimated(num_images, false);
-  for (size_t i = 0; i < num_images; ++i) estimated[i] = shared[i] >= options.min_shared_points;
+  for (size_t i = 0; i < num_images; ++i) estimated[i] = shared[i] >= options_.min_shared_points;
   // Images that share no points (e.g. cameras looking at opposite sides of
   // a street) form separate components; each gets its own gauge: the mean
   // log-gain of a component is 0.
@@ -111,11 +143,42 @@ std::vector<float> EstimateExposureGains(size_t num_points,
       if (estimated[i] && estimated[j] && find(i) == find(j)) A(i, j) += 1.0;
   }
   const Eigen::VectorXd solution = A.ldlt().solve(rhs);
-  std::vector<float> log_gain(num_images, 0.0f);
   for (size_t i = 0; i < num_images; ++i)
-    if (estimated[i] && std::isfinite(solution(i))) log_gain[i] = static_cast<float>(solution(i));
-  for (size_t i = 0; i < num_images; ++i) gains[i] = std::exp(log_gain[i]);
+    if (estimated[i] && std::isfinite(solution(i)))
+      gains[i] = std::exp(static_cast<float>(solution(i)));
   return gains;
+}
+
+std::vector<float> EstimateExposureGains(size_t num_points,
+                                         const std::vector<CandidateList>& candidates,
+                                         const ExposureOptions& options) {
+  options.Validate();
+  const size_t num_images = candidates.size();
+  if (!options.enabled || num_images < 2) return std::vector<float>(num_images, 1.0f);
+
+  // Usable views grouped per point in CSR form (images in session order),
+  // then fed point by point as the store path feeds them per tile.
+  std::vector<uint32_t> count(num_points + 1, 0);
+  for (const auto& list : candidates)
+    for (const Candidate& c : list)
+      if (UsableForExposure(c)) ++count[c.point + 1];
+  std::vector<uint32_t> offset(num_points + 1, 0);
+  for (size_t p = 0; p < num_points; ++p)
+    offset[p + 1] = offset[p] + (count[p + 1] >= 2 ? count[p + 1] : 0);
+  std::vector<ExposureView> views(offset[num_points]);
+  std::vector<uint32_t> fill(offset.begin(), offset.end() - 1);
+  for (size_t i = 0; i < num_images; ++i) {
+    for (const Candidate& c : candidates[i]) {
+      if (!UsableForExposure(c) || count[c.point + 1] < 2) continue;
+      ExposureView v = MakeExposureView(c);
+      v.image = static_cast<uint16_t>(i);
+      views[fill[c.point]++] = v;
+    }
+  }
+  ExposurePairs pairs(num_images, options);
+  for (size_t p = 0; p < num_points; ++p)
+    pairs.AddPoint(static_cast<uint32_t>(p), views.data() + offset[p], offset[p + 1] - offset[p]);
+  return pairs.Solve();
 }
 
 }  // namespace limner

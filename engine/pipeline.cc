@@ -13,6 +13,13 @@
 namespace limner {
 namespace {
 
+// Rows a coloring strip reaches past its own: more than the largest splat
+// (max_splat_cells x cell_px = 24 px by default) plus the edge mask's reach
+// (second difference and dilation, a few cells) plus bilinear sampling, and
+// more than the border margin (16 px), so no row of a strip's own is flagged
+// at a cut.
+constexpr int kStripOverlapPx = 32;
+
 double MsSince(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
 }
@@ -30,14 +37,16 @@ cv::Mat LoadImageChecked(const std::string& path, const Camera* camera) {
 // Aligns the image against a scene cut at its coarse pose with a margin; on
 // rejection the coarse pose stays, with a reprojection error that makes its
 // colors lose.
-void RefinePose(const SurfaceGeometry& geometry, const std::vector<float>* intensity,
-                const Camera& camera, const ImageView& view, const ColorizeOptions& options,
-                ImageResult* r) {
-  SceneOptions scene_options = options.scene;
-  scene_options.frustum_margin_px =
-      std::max(scene_options.frustum_margin_px, options.align_frustum_margin_px);
+void RefinePose(const SceneSource& scenes, const Camera& camera, const ImageView& view,
+                const ColorizeOptions& options, ImageResult* r) {
+  SceneOptions scene_options = AlignmentSceneOptions(options);
+  // A huge scene (a 100 M-point map) is thinned for the alignment only: its
+  // edges and intensity statistics need far fewer points than the coloring.
+  const size_t estimate = scenes.EstimatePoints(camera, r->world_from_camera_coarse, scene_options);
+  if (options.max_scene_points > 0 && estimate > options.max_scene_points)
+    scene_options.sample_fraction = double(options.max_scene_points) / double(estimate);
   Scene scene;
-  ExtractScene(geometry, intensity, 0, camera, r->world_from_camera_coarse, scene_options, &scene);
+  scenes.Extract(camera, r->world_from_camera_coarse, scene_options, &scene);
   r->refine_attempted = true;
   r->alignment = AlignImage(scene, camera, r->world_from_camera_coarse, view, options.align);
   r->status = r->alignment.status;
@@ -51,7 +60,76 @@ void RefinePose(const SurfaceGeometry& geometry, const std::vector<float>* inten
   }
 }
 
+// Colors the image. A scene of more than max_scene_points is cut into
+// horizontal strips of the image, each colored with its own crop of the
+// camera and image: visibility is local in the image (splats, the edge mask
+// and bilinear sampling reach a few cells), so a strip cut with an overlap
+// wider than those reaches, keeping only the candidates in its own rows,
+// gives the candidates a whole-image pass gives, with a fraction of the
+// memory.
+size_t ColorizeFromSource(const SceneSource& scenes, const Camera& camera,
+                          const Rigid3d& world_from_camera, const ImageView& view, uint16_t index,
+                          float reprojection_px, const ColorizeOptions& options,
+                          CandidateList* candidates) {
+  candidates->clear();
+  const size_t estimate = scenes.EstimatePoints(camera, world_from_camera, options.scene);
+  // Twice the bare ratio: points crowd in some rows (the ground below the
+  // horizon), and each strip carries its overlap.
+  const int strips =
+      options.max_scene_points == 0 || estimate <= options.max_scene_points
+          ? 1
+          : static_cast<int>(std::min<size_t>(
+                camera.height / (2 * kStripOverlapPx),
+                2 * ((estimate + options.max_scene_points - 1) / options.max_scene_points)));
+  if (strips <= 1) {
+    Scene scene;
+    scenes.Extract(camera, world_from_camera, options.scene, &scene);
+    ColorizeImage(scene, camera, world_from_camera, view, index, reprojection_px, options.colorizer,
+                  candidates);
+    return scene.size();
+  }
+  size_t scene_points = 0;
+  // Strip borders on multiples of the overlap (itself a multiple of the
+  // z-buffer cell), so the cells of a strip are the whole image's cells.
+  const int step = std::max(kStripOverlapPx, (camera.height / strips + kStripOverlapPx - 1) /
+                                                 kStripOverlapPx * kStripOverlapPx);
+  CandidateList part;
+  for (int core0 = 0; core0 < camera.height; core0 += step) {
+    const int core1 = std::min(camera.height, core0 + step);
+    const int y0 = std::max(0, core0 - kStripOverlapPx);
+    const int y1 = std::min(camera.height, core1 + kStripOverlapPx);
+    Camera crop = camera;  // max_r2 stays the whole image's (no Finalize)
+    crop.height = y1 - y0;
+    crop.cy = camera.cy - y0;
+    const ImageView crop_view{view.data + static_cast<size_t>(y0) * view.step, view.width, y1 - y0,
+                              view.step};
+    Scene scene;
+    scenes.Extract(crop, world_from_camera, options.scene, &scene);
+    part.clear();
+    ColorizeImage(scene, crop, world_from_camera, crop_view, index, reprojection_px,
+                  options.colorizer, &part);
+    for (Candidate c : part) {
+      c.v += static_cast<float>(y0);
+      // The strip's own rows; the border flag of the image's top and bottom
+      // rows is the strip's where they coincide, and never set at a cut.
+      if (c.v < core0 || c.v >= core1) continue;
+      candidates->push_back(c);
+    }
+    scene_points += scene.size();
+  }
+  std::stable_sort(candidates->begin(), candidates->end(),
+                   [](const Candidate& a, const Candidate& b) { return a.point < b.point; });
+  return scene_points;
+}
+
 }  // namespace
+
+SceneOptions AlignmentSceneOptions(const ColorizeOptions& options) {
+  SceneOptions scene_options = options.scene;
+  scene_options.frustum_margin_px =
+      std::max(scene_options.frustum_margin_px, options.align_frustum_margin_px);
+  return scene_options;
+}
 
 void ColorizeOptions::Validate() const {
   LIMNER_CHECK(std::isfinite(prior_reprojection_px) && prior_reprojection_px >= 0,
@@ -60,6 +138,15 @@ void ColorizeOptions::Validate() const {
                "rejected_reprojection_px must be >= 0");
   LIMNER_CHECK(align_frustum_margin_px >= 0, "align_frustum_margin_px must be >= 0");
   LIMNER_CHECK(threads >= 0, "threads must be >= 0, got " << threads);
+  {
+    const VisibilityOptions& v = colorizer.visibility;
+    const int reach = (v.max_splat_cells + 2 + v.edge_dilate_cells) * v.cell_px + 1;
+    LIMNER_CHECK(
+        max_scene_points == 0 || (reach < kStripOverlapPx && v.border_px < kStripOverlapPx &&
+                                  kStripOverlapPx % v.cell_px == 0),
+        "visibility reaches " << reach << " px, past the coloring strips' overlap of "
+                              << kStripOverlapPx << " px: set max_scene_points to 0");
+  }
   scene.Validate();
   normals.Validate();
   colorizer.Validate();
@@ -84,6 +171,14 @@ PreparedSession PrepareSession(const PointCloud& map, const ColorizeOptions& opt
 ImageResult RunImageJob(const PreparedSession& session, const BundleImage& entry,
                         const Camera& camera, size_t index, const ColorizeOptions& options,
                         CandidateList* candidates) {
+  const PointCloud& map = *session.map;
+  const InMemorySceneSource scenes(session.geometry,
+                                   map.intensity.empty() ? nullptr : &map.intensity);
+  return RunImageJob(scenes, entry, camera, index, options, candidates);
+}
+
+ImageResult RunImageJob(const SceneSource& scenes, const BundleImage& entry, const Camera& camera,
+                        size_t index, const ColorizeOptions& options, CandidateList* candidates) {
   LIMNER_CHECK(index < 65535, "at most 65534 images per session");
   const auto job_start = std::chrono::steady_clock::now();
   ImageResult r;
@@ -95,15 +190,10 @@ ImageResult RunImageJob(const PreparedSession& session, const BundleImage& entry
   r.status = "coarse";
   const cv::Mat pixels = LoadImageChecked(entry.path, &camera);
   const ImageView view{pixels.data, pixels.cols, pixels.rows, pixels.step};
-  const PointCloud& map = *session.map;
-  const std::vector<float>* intensity = map.intensity.empty() ? nullptr : &map.intensity;
-  Scene scene;
-  if (options.refine) RefinePose(session.geometry, intensity, camera, view, options, &r);
-  ExtractScene(session.geometry, intensity, 0, camera, r.world_from_camera, options.scene, &scene);
-  candidates->clear();
-  ColorizeImage(scene, camera, r.world_from_camera, view, static_cast<uint16_t>(index),
-                static_cast<float>(r.reprojection_error_px), options.colorizer, candidates);
-  r.scene_points = scene.size();
+  if (options.refine) RefinePose(scenes, camera, view, options, &r);
+  r.scene_points =
+      ColorizeFromSource(scenes, camera, r.world_from_camera, view, static_cast<uint16_t>(index),
+                         static_cast<float>(r.reprojection_error_px), options, candidates);
   r.candidates = candidates->size();
   r.time_ms = MsSince(job_start);
   return r;

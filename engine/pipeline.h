@@ -32,6 +32,12 @@ struct ColorizeOptions {
   // The scene the alignment sees extends this far past the image border, so
   // points that the true pose brings into view are there to match.
   double align_frustum_margin_px = 150.0;
+  // Bounds a job's memory on huge maps: an alignment scene estimated above
+  // this is thinned to about this many points (by a hash of the point id),
+  // and a coloring scene above it is colored in horizontal strips of the
+  // image (same candidates, up to float rounding). 0 = no bound. Maps below
+  // it (the default synthetic bundle) are unaffected.
+  size_t max_scene_points = 4'000'000;
   AlignOptions align;
   int threads = 0;  // 0 = all cores
   bool progress = false;
@@ -92,6 +98,16 @@ PreparedSession PrepareSession(const PointCloud& map, const ColorizeOptions& opt
 ImageResult RunImageJob(const PreparedSession& session, const BundleImage& image,
                         const Camera& camera, size_t index, const ColorizeOptions& options,
                         CandidateList* candidates);
+
+// The per-image stage both paths share: the alignment scene (with margin, at
+// the coarse pose) and the coloring scene (at the final pose) come from
+// `scenes`, the in-memory map or the tile store.
+ImageResult RunImageJob(const SceneSource& scenes, const BundleImage& image, const Camera& camera,
+                        size_t index, const ColorizeOptions& options, CandidateList* candidates);
+
+// The SceneOptions of the alignment scene (options.scene widened by the
+// alignment margin); the store's frustum query uses the same.
+SceneOptions AlignmentSceneOptions(const ColorizeOptions& options);
 
 // An image whose job failed: it contributes no candidates.
 ImageResult FailedImageResult(const BundleImage& image, const std::string& message);

@@ -22,25 +22,32 @@ double Quantile(std::vector<float> values, double q) {
   return values[k];
 }
 
-ScoreNormalizers ComputeNormalizers(const std::vector<CandidateList>& candidates,
-                                    const ScoreOptions& options) {
-  options.Validate();
-  size_t total = 0;
-  for (const auto& list : candidates) total += list.size();
-  // A percentile of a few million floats is cheap; subsample beyond that.
-  const size_t stride = std::max<size_t>(1, total / 4'000'000);
-  std::vector<float> inc, range, reproj;
-  inc.reserve(total / stride + 1), range.reserve(total / stride + 1);
-  reproj.reserve(total / stride + 1);
-  size_t k = 0;
-  for (const auto& list : candidates) {
-    for (const Candidate& c : list) {
-      if (k++ % stride) continue;
-      inc.push_back(c.incidence_deg);
-      range.push_back(c.range_m);
-      reproj.push_back(c.reprojection_px);
-    }
+NormalizerAccumulator::NormalizerAccumulator(size_t total_candidates)
+    : total_(total_candidates),
+      // A percentile of a few million floats is cheap; subsample beyond that.
+      stride_(std::max<size_t>(1, total_candidates / 4'000'000)) {
+  const size_t kept = total_ / stride_ + 1;
+  incidence_.reserve(kept), range_.reserve(kept), reprojection_.reserve(kept);
+}
+
+void NormalizerAccumulator::Add(const CandidateList& candidates) {
+  LIMNER_CHECK(seen_ + candidates.size() <= total_,
+               "NormalizerAccumulator: more than the announced " << total_ << " candidates");
+  // The candidate with global position k is kept when k % stride == 0.
+  size_t k = seen_ % stride_ == 0 ? 0 : stride_ - seen_ % stride_;
+  for (; k < candidates.size(); k += stride_) {
+    const Candidate& c = candidates[k];
+    incidence_.push_back(c.incidence_deg);
+    range_.push_back(c.range_m);
+    reprojection_.push_back(c.reprojection_px);
   }
+  seen_ += candidates.size();
+}
+
+ScoreNormalizers NormalizerAccumulator::Finish(const ScoreOptions& options) {
+  options.Validate();
+  LIMNER_CHECK(seen_ == total_, "NormalizerAccumulator: " << seen_ << " candidates added, "
+                                                          << total_ << " announced");
   // A zero percentile (e.g. every image at 0 px) would divide by zero; any
   // positive scale gives the same ranking when all values are equal.
   auto pick = [](double override_value, double computed, double fallback) {
@@ -48,10 +55,21 @@ ScoreNormalizers ComputeNormalizers(const std::vector<CandidateList>& candidates
     return computed > 1e-9 ? computed : fallback;
   };
   ScoreNormalizers n;
-  n.incidence95_deg = pick(options.incidence95_deg, Quantile(std::move(inc), 0.95), 1.0);
-  n.range95_m = pick(options.range95_m, Quantile(std::move(range), 0.95), 1.0);
-  n.reprojection95_px = pick(options.reprojection95_px, Quantile(std::move(reproj), 0.95), 1.0);
+  n.incidence95_deg = pick(options.incidence95_deg, Quantile(std::move(incidence_), 0.95), 1.0);
+  n.range95_m = pick(options.range95_m, Quantile(std::move(range_), 0.95), 1.0);
+  n.reprojection95_px =
+      pick(options.reprojection95_px, Quantile(std::move(reprojection_), 0.95), 1.0);
   return n;
+}
+
+ScoreNormalizers ComputeNormalizers(const std::vector<CandidateList>& candidates,
+                                    const ScoreOptions& options) {
+  options.Validate();
+  size_t total = 0;
+  for (const auto& list : candidates) total += list.size();
+  NormalizerAccumulator acc(total);
+  for (const auto& list : candidates) acc.Add(list);
+  return acc.Finish(options);
 }
 
 float ScoreCandidate(const Candidate& c, const ScoreNormalizers& n, const ScoreOptions& o) {
@@ -60,6 +78,11 @@ float ScoreCandidate(const Candidate& c, const ScoreNormalizers& n, const ScoreO
   if (c.flags & kCandidateAtDepthEdge) s *= o.edge_penalty;
   if (c.flags & kCandidateNearBorder) s *= o.border_penalty;
   return s;
+}
+
+void ScoreCandidateList(const ScoreNormalizers& n, const ScoreOptions& options,
+                        CandidateList* candidates) {
+  for (Candidate& c : *candidates) c.score = ScoreCandidate(c, n, options);
 }
 
 void ScoreCandidates(const ScoreNormalizers& n, const ScoreOptions& options,

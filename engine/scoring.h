@@ -15,8 +15,8 @@ struct ScoreOptions {
   double incidence95_deg = 0;
   double range95_m = 0;
   double reprojection95_px = 0;
-  float edge_penalty = 0.25f;    // factor for kCandidateAtDepthEdge
-  float border_penalty = 0.5f;   // factor for kCandidateNearBorder
+  float edge_penalty = 0.25f;   // factor for kCandidateAtDepthEdge
+  float border_penalty = 0.5f;  // factor for kCandidateNearBorder
   void Validate() const;
 };
 
@@ -29,6 +29,25 @@ struct ScoreNormalizers {
 // 95th percentiles over every candidate of every image, where not overridden.
 ScoreNormalizers ComputeNormalizers(const std::vector<CandidateList>& candidates,
                                     const ScoreOptions& options);
+
+// ComputeNormalizers fed one image's candidates at a time (the store path
+// never holds them all): given the total count up front it keeps the same
+// deterministic subsample, so Finish() returns exactly what
+// ComputeNormalizers returns on the same lists in the same image order.
+class NormalizerAccumulator {
+ public:
+  explicit NormalizerAccumulator(size_t total_candidates);
+  void Add(const CandidateList& candidates);  // images in session order
+  // Throws unless exactly total_candidates were added.
+  ScoreNormalizers Finish(const ScoreOptions& options);
+
+ private:
+  size_t total_ = 0, stride_ = 1, seen_ = 0;
+  std::vector<float> incidence_, range_, reprojection_;
+};
+
+void ScoreCandidateList(const ScoreNormalizers& n, const ScoreOptions& options,
+                        CandidateList* candidates);
 
 float ScoreCandidate(const Candidate& c, const ScoreNormalizers& n, const ScoreOptions& options);
 

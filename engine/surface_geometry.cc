@@ -21,10 +21,15 @@ void NormalOptions::Validate() const {
 }
 
 void EstimateNormalsInPlace(SurfaceGeometry* g, const NormalOptions& options) {
+  EstimateNormalsInPlace(g, options, g->positions.size());
+}
+
+void EstimateNormalsInPlace(SurfaceGeometry* g, const NormalOptions& options, size_t fit_count) {
   options.Validate();
   const size_t n = g->positions.size();
-  g->normals.assign(n, Eigen::Vector3f::Zero());
-  g->spacing.assign(n, 0.0f);
+  LIMNER_CHECK(fit_count <= n, "fit_count " << fit_count << " exceeds the " << n << " points");
+  g->normals.assign(fit_count, Eigen::Vector3f::Zero());
+  g->spacing.assign(fit_count, 0.0f);
   if (n < 3) return;
 
   pcl::PointCloud<pcl::PointXYZ>::Ptr cloud(new pcl::PointCloud<pcl::PointXYZ>);
@@ -38,7 +43,7 @@ void EstimateNormalsInPlace(SurfaceGeometry* g, const NormalOptions& options) {
   tree.setInputCloud(cloud);
   const int k = std::min<int>(options.neighbors, static_cast<int>(n));
 
-  ParallelFor(n, options.threads, [&](size_t begin, size_t end) {
+  ParallelFor(fit_count, options.threads, [&](size_t begin, size_t end) {
     std::vector<int> idx(k);
     std::vector<float> d2(k);
     for (size_t i = begin; i < end; ++i) {

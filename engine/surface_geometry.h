@@ -30,4 +30,9 @@ SurfaceGeometry EstimateSurfaceGeometry(const PointCloud& cloud, const NormalOpt
 // Same, for positions already relative to `origin` (the tile store's path).
 void EstimateNormalsInPlace(SurfaceGeometry* geometry, const NormalOptions& options);
 
+// Fits only the first fit_count points; the others are neighbours only (a
+// tile's halo). normals and spacing get fit_count entries.
+void EstimateNormalsInPlace(SurfaceGeometry* geometry, const NormalOptions& options,
+                            size_t fit_count);
+
 }  // namespace limner

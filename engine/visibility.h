@@ -54,9 +54,13 @@ class DepthBuffer {
   // One point's splat: a square of cells around (u, v), radius splat_px,
   // keeping the nearest depth. (u, v) must lie inside the image.
   void SplatPoint(float u, float v, float z, float splat_px) {
-    const int cx = static_cast<int>(u * inv_cell_);
-    const int cy = static_cast<int>(v * inv_cell_);
-    const int r = std::min(options_.max_splat_cells, static_cast<int>(splat_px * inv_cell_));
+    SplatCells(static_cast<int>(u * inv_cell_), static_cast<int>(v * inv_cell_),
+               std::min(options_.max_splat_cells, static_cast<int>(splat_px * inv_cell_)), z);
+  }
+  // The same with the cell (cx, cy) of (u, v) and the radius in cells
+  // (<= max_splat_cells()) already computed, by callers that compute them
+  // for many points in vectorized loops.
+  void SplatCells(int cx, int cy, int r, float z) {
     if (r == 0) {
       float& d = depth_[cy * cols_ + cx];
       d = std::min(d, z);
@@ -79,6 +83,9 @@ class DepthBuffer {
   float depth(int cell) const { return depth_[cell]; }
   const float* depth_data() const { return depth_.data(); }
   bool edge(int cell) const { return edge_[cell] != 0; }
+  const uint8_t* edge_data() const { return edge_.data(); }  // 0 or 1 per cell
+  float inv_cell() const { return inv_cell_; }
+  int max_splat_cells() const { return options_.max_splat_cells; }
   int cols() const { return cols_; }
   int rows() const { return rows_; }
 

@@ -14,7 +14,9 @@ list(FILTER LIMNER_DAEMON_SOURCES EXCLUDE REGEX ".*/main\\.cc$")
 add_library(limner_daemon STATIC ${LIMNER_DAEMON_SOURCES})
 target_link_libraries(limner_daemon
   PUBLIC limner_storage PkgConfig::HTTPLIB
-  PRIVATE nlohmann_json::nlohmann_json)
+  PRIVATE nlohmann_json::nlohmann_json ${OpenCV_LIBS})
+# The image crop route (routes_tiles.cc) draws with OpenCV.
+target_include_directories(limner_daemon SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 
 add_executable(limner cli/main.cc)
 target_link_libraries(limner PRIVATE limner_server CLI11::CLI11)

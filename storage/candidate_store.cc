@@ -22,6 +22,7 @@ namespace fs = std::filesystem;
 namespace {
 
 constexpr char kBlockMagic[8] = {'L', 'M', 'C', 'A', 'N', 'D', '1', '\0'};
+constexpr char kStateMagic[8] = {'L', 'M', 'M', 'R', 'G', 'S', '1', '\0'};
 
 #pragma pack(push, 1)
 struct BlockHeader {
@@ -55,6 +56,7 @@ std::string BlockPath(const TileStore& s, uint32_t tile, uint16_t image) {
 std::string ColorsPath(const TileStore& s, uint32_t tile) {
   return s.dir() + "/colors/" + std::to_string(tile) + ".bin";
 }
+std::string StatePath(const TileStore& s) { return s.dir() + "/colors/state.bin"; }
 
 std::string ReadAll(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
@@ -107,7 +109,7 @@ Block ReadBlock(const std::string& path) {
   return b;
 }
 
-void WriteMerged(const std::string& path, const MergedTileColors& m) {
+std::string MergedBuffer(const MergedTileColors& m) {
   std::string buf;
   const uint64_t n = m.size();
   buf.append(reinterpret_cast<const char*>(&n), 8);
@@ -116,10 +118,31 @@ void WriteMerged(const std::string& path, const MergedTileColors& m) {
   buf.append(reinterpret_cast<const char*>(m.score.data()), n * 4);
   const uint64_t sum = Checksum64(buf.data(), buf.size());
   buf.append(reinterpret_cast<const char*>(&sum), 8);
-  WriteFileAtomically(path, buf);
+  return buf;
+}
+
+// Temporary beside the target, then rename: a reader never sees half a file.
+void WriteRenamed(const std::string& path, const std::string& content) {
+  const std::string tmp = path + ".tmp";
+  {
+    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
+    out.write(content.data(), static_cast<std::streamsize>(content.size()));
+    out.close();
+    LIMNER_CHECK(out, tmp << ": write failed");
+  }
+  std::error_code ec;
+  fs::rename(tmp, path, ec);
+  LIMNER_CHECK(!ec, "rename " << tmp << " -> " << path << ": " << ec.message());
 }
 
 }  // namespace
+
+void CandidateStore::WriteFile(const std::string& path, const std::string& content) const {
+  if (sync_each_write_)
+    WriteFileAtomically(path, content);
+  else
+    WriteRenamed(path, content);
+}
 
 CandidateStore::CandidateStore(const TileStore& store, TileCache* cache)
     : store_(store), cache_(cache) {
@@ -143,17 +166,44 @@ AddImageResult CandidateStore::AddImage(uint16_t image, const CandidateList& can
   const auto t0 = std::chrono::steady_clock::now();
   LIMNER_CHECK(merge.gains.empty() || image < merge.gains.size(),
                "no exposure gain for image " << image);
+  std::vector<uint32_t> touched;
+  AddImageResult r = WriteBlocks(image, candidates, &touched);
+  for (uint32_t t : touched) MergeTile(t, merge);
+  WriteMergeState(merge);
+  r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return r;
+}
+
+AddImageResult CandidateStore::WriteImageBlocks(uint16_t image, const CandidateList& candidates) {
+  const auto t0 = std::chrono::steady_clock::now();
+  std::vector<uint32_t> touched;
+  AddImageResult r = WriteBlocks(image, candidates, &touched);
+  r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return r;
+}
+
+AddImageResult CandidateStore::WriteBlocks(uint16_t image, const CandidateList& candidates,
+                                           std::vector<uint32_t>* touched_out) {
   AddImageResult r;
-  // Group by tile through the point -> tile map, keeping source order.
-  std::vector<std::pair<uint32_t, uint32_t>> order;  // (tile, position in candidates)
-  order.reserve(candidates.size());
+  // Group by tile through the point -> tile map, keeping source order. The
+  // map is read in ascending windows (TilesOf), not through its mmap, so a
+  // job's scattered points do not pull the whole map's pages into memory.
+  std::vector<uint32_t> points(candidates.size());
   for (uint32_t k = 0; k < candidates.size(); ++k) {
     LIMNER_CHECK(candidates[k].image == image,
                  "candidate " << k << " names image " << candidates[k].image << ", not " << image);
-    order.emplace_back(store_.TileOf(candidates[k].point), k);
+    points[k] = candidates[k].point;
   }
+  std::vector<uint32_t> tiles_of;
+  store_.TilesOf(points, &tiles_of);
+  std::vector<std::pair<uint32_t, uint32_t>> order;  // (tile, position in candidates)
+  order.reserve(candidates.size());
+  for (uint32_t k = 0; k < candidates.size(); ++k) order.emplace_back(tiles_of[k], k);
+  std::vector<uint32_t>().swap(points);
+  std::vector<uint32_t>().swap(tiles_of);
   std::sort(order.begin(), order.end());
-  std::vector<uint32_t> touched;
+  std::vector<uint32_t>& touched = *touched_out;
+  touched.clear();
   for (size_t b = 0; b < order.size();) {
     const uint32_t tile_id = order[b].first;
     size_t e = b;
@@ -198,7 +248,7 @@ AddImageResult CandidateStore::AddImage(uint16_t image, const CandidateList& can
     const uint64_t sum = Checksum64(buf.data(), buf.size());
     buf.append(reinterpret_cast<const char*>(&sum), 8);
     fs::create_directories(BlockDir(store_, tile_id));
-    WriteFileAtomically(BlockPath(store_, tile_id, image), buf);
+    WriteFile(BlockPath(store_, tile_id, image), buf);
     touched.push_back(tile_id);
     r.candidates += e - b;
     b = e;
@@ -209,23 +259,22 @@ AddImageResult CandidateStore::AddImage(uint16_t image, const CandidateList& can
     if (fs::remove(BlockPath(store_, t.id, image)))
       touched.insert(std::upper_bound(touched.begin(), touched.end(), t.id), t.id);
   }
-  for (uint32_t t : touched) MergeTile(t, merge);
   r.tiles_touched = touched.size();
-  r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return r;
 }
 
-void CandidateStore::MergeTile(uint32_t tile_id, const CandidateMergeOptions& merge) const {
-  const TileInfo& info = store_.tile(tile_id);
-  const std::vector<uint16_t> images = ImagesOf(tile_id);
-  size_t lists = merge.gains.size();
-  for (uint16_t im : images) {
-    LIMNER_CHECK(merge.gains.empty() || im < merge.gains.size(),
-                 "no exposure gain for image " << im);
-    lists = std::max<size_t>(lists, im + 1u);
+void CandidateStore::Clear() {
+  for (const char* sub : {"candidates", "colors"}) {
+    std::error_code ec;
+    fs::remove_all(store_.dir() + "/" + sub, ec);
+    LIMNER_CHECK(!ec, store_.dir() << "/" << sub << ": cannot remove: " << ec.message());
+    fs::create_directories(store_.dir() + "/" + sub);
   }
-  // The engine's merge on the tile: candidates name tile indices here.
-  std::vector<CandidateList> per_image(lists);
+}
+
+std::vector<CandidateList> CandidateStore::ReadTileCandidates(uint32_t tile_id) const {
+  const std::vector<uint16_t> images = ImagesOf(tile_id);
+  std::vector<CandidateList> per_image(images.empty() ? 0 : images.back() + 1u);
   for (uint16_t im : images) {
     const Block blk = ReadBlock(BlockPath(store_, tile_id, im));
     CandidateList& list = per_image[im];
@@ -234,15 +283,83 @@ void CandidateStore::MergeTile(uint32_t tile_id, const CandidateMergeOptions& me
       list[k] = Unpack(blk.packed[k], blk.packed[k].index, im,
                        blk.reprojection.empty() ? blk.header.reprojection_px : blk.reprojection[k]);
   }
-  const MergedColors m = MergeCandidates(info.point_count, per_image, merge.gains, merge.mode);
+  return per_image;
+}
+
+MergedColors CandidateStore::MergeTileColors(uint32_t tile_id,
+                                             const CandidateMergeOptions& merge) const {
+  const TileInfo& info = store_.tile(tile_id);
+  // The engine's merge on the tile: candidates name tile indices here.
+  std::vector<CandidateList> per_image = ReadTileCandidates(tile_id);
+  LIMNER_CHECK(merge.gains.empty() || per_image.size() <= merge.gains.size(),
+               "no exposure gain for image " << per_image.size() - 1);
+  per_image.resize(std::max(per_image.size(), merge.gains.size()));
+  return MergeCandidates(info.point_count, per_image, merge.gains, merge.mode);
+}
+
+void CandidateStore::MergeTile(uint32_t tile_id, const CandidateMergeOptions& merge) const {
+  MergedColors m = MergeTileColors(tile_id, merge);
   MergedTileColors out;
-  out.rgb = m.rgb;
-  out.image_id = m.image_id;
-  out.score = m.score;
-  WriteMerged(ColorsPath(store_, tile_id), out);
+  out.rgb = std::move(m.rgb);
+  out.image_id = std::move(m.image_id);
+  out.score = std::move(m.score);
+  WriteFile(ColorsPath(store_, tile_id), MergedBuffer(out));
+}
+
+void CandidateStore::WriteMergeState(const CandidateMergeOptions& merge) {
+  std::string buf(kStateMagic, 8);
+  const uint32_t mode = static_cast<uint32_t>(merge.mode);
+  const uint32_t n = static_cast<uint32_t>(merge.gains.size());
+  buf.append(reinterpret_cast<const char*>(&mode), 4);
+  buf.append(reinterpret_cast<const char*>(&n), 4);
+  buf.append(reinterpret_cast<const char*>(merge.gains.data()), n * sizeof(float));
+  const uint64_t sum = Checksum64(buf.data(), buf.size());
+  buf.append(reinterpret_cast<const char*>(&sum), 8);
+  WriteFile(StatePath(store_), buf);
+}
+
+MergedTileColors CandidateStore::ReadMerged(uint32_t tile_id, MergeMode mode) const {
+  // The state file is re-read on every call (a few bytes): another instance
+  // (the daemon's merge job) may have re-merged since.
+  CandidateMergeOptions merge;
+  bool stored = false;
+  const std::string path = StatePath(store_);
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd >= 0) {
+    std::string buf;
+    char chunk[4096];
+    ssize_t got;
+    while ((got = ::read(fd, chunk, sizeof(chunk))) > 0) buf.append(chunk, size_t(got));
+    ::close(fd);
+    LIMNER_CHECK(buf.size() >= 24 && std::memcmp(buf.data(), kStateMagic, 8) == 0,
+                 path << ": not a merge state file");
+    uint32_t m = 0, n = 0;
+    std::memcpy(&m, buf.data() + 8, 4);
+    std::memcpy(&n, buf.data() + 12, 4);
+    LIMNER_CHECK(buf.size() == 16 + size_t{n} * 4 + 8 && m <= 2,
+                 path << ": size does not match its " << n << " gains");
+    uint64_t sum;
+    std::memcpy(&sum, buf.data() + buf.size() - 8, 8);
+    LIMNER_CHECK(sum == Checksum64(buf.data(), buf.size() - 8), path << ": checksum mismatch");
+    merge.gains.resize(n);
+    std::memcpy(merge.gains.data(), buf.data() + 16, size_t{n} * 4);
+    stored = static_cast<MergeMode>(m) == mode;
+  }
+  if (stored) return ReadMerged(tile_id);
+  merge.mode = mode;
+  MergedColors m = MergeTileColors(tile_id, merge);
+  MergedTileColors out;
+  out.rgb = std::move(m.rgb);
+  out.image_id = std::move(m.image_id);
+  out.score = std::move(m.score);
+  return out;
 }
 
 size_t CandidateStore::Remerge(const CandidateMergeOptions& merge) {
+  // While tiles are rewritten their stored mode is mixed: without a state
+  // file, ReadMerged(tile, mode) merges from the blocks until the end.
+  std::error_code ec;
+  fs::remove(StatePath(store_), ec);
   std::vector<uint32_t> tiles;
   for (const TileInfo& t : store_.tiles())
     if (!ImagesOf(t.id).empty()) tiles.push_back(t.id);
@@ -252,6 +369,7 @@ size_t CandidateStore::Remerge(const CandidateMergeOptions& merge) {
         for (size_t k = b; k < e; ++k) MergeTile(tiles[k], merge);
       },
       1);
+  WriteMergeState(merge);
   return tiles.size();
 }
 

@@ -71,16 +71,45 @@ class CandidateStore {
   // Re-merges every tile that has candidates, in merge.mode.
   size_t Remerge(const CandidateMergeOptions& merge);
 
+  // Writes the image's blocks without merging any tile (the session's
+  // Finish merges once, after the exposure gains are known). Like AddImage,
+  // replaces the image's earlier blocks.
+  AddImageResult WriteImageBlocks(uint16_t image, const CandidateList& candidates);
+  // Removes every block and merged color (a new run starts from nothing).
+  void Clear();
+  // false: block and color files are renamed into place without an fsync
+  // each (the caller syncs once, e.g. when the files can be rebuilt from
+  // elsewhere until then). Default true.
+  void set_sync_each_write(bool sync) { sync_each_write_ = sync; }
+
+  // Records the gains and mode the stored merged colors were made with
+  // (DIR/colors/state.bin), so ReadMerged(tile, mode) can re-merge one tile
+  // in another mode. Remerge and AddImage call it.
+  void WriteMergeState(const CandidateMergeOptions& merge);
+
   // All zero / -1 for a tile nothing has colored yet.
   MergedTileColors ReadMerged(uint32_t tile) const;
+  // The tile's merged colors in `mode`: the stored ones when they were made
+  // in that mode, otherwise merged now from the tile's blocks with the
+  // recorded gains (nothing is projected again; nothing is written); also
+  // during a Remerge (the state is removed until it ends). Thread-safe.
+  MergedTileColors ReadMerged(uint32_t tile, MergeMode mode) const;
+  // The tile's candidates of every image, as the engine's per-image lists
+  // (index = image; points are tile indices, not source_index).
+  std::vector<CandidateList> ReadTileCandidates(uint32_t tile) const;
   Provenance Lookup(uint32_t source_index) const;
   // The images that have a block in this tile, ascending.
   std::vector<uint16_t> ImagesOf(uint32_t tile) const;
 
  private:
+  AddImageResult WriteBlocks(uint16_t image, const CandidateList& candidates,
+                             std::vector<uint32_t>* touched);
+  MergedColors MergeTileColors(uint32_t tile, const CandidateMergeOptions& merge) const;
   void MergeTile(uint32_t tile, const CandidateMergeOptions& merge) const;
+  void WriteFile(const std::string& path, const std::string& content) const;
   const TileStore& store_;
   TileCache* cache_;
+  bool sync_each_write_ = true;
 };
 
 }  // namespace limner::storage

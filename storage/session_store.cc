@@ -23,39 +23,31 @@
 #include "engine/core/ply_io.h"
 #include "engine/core/point_reader.h"
 #include "engine/core/pose_io.h"
-#include "engine/nearest.h"
 #include "engine/pipeline.h"
 #include "engine/report.h"
+#include "storage/candidate_spill.h"
+#include "storage/coloring_session.h"
 #include "storage/errors.h"
+#include "storage/store_nearest.h"
+#include "storage/tile_store.h"
 
 namespace limner::storage {
 
 namespace fs = std::filesystem;
 using nlohmann::json;
 
+// A session's tile store opened for jobs and queries, with its tile cache.
+// The store is opened with one run's engine options; a job of another run
+// reopens it.
 struct SessionData {
-  std::mutex mutex;  // guards lazy loading below
-  std::unique_ptr<PointCloud> map;
-  std::unique_ptr<PreparedSession> prepared;
-  std::unique_ptr<NearestIndex> nearest;
+  std::mutex mutex;                           // guards opening below
+  std::shared_ptr<ColoringSession> coloring;  // shared: a reopen never pulls it from a user
+  int64_t run = -1;                           // whose options `coloring` was opened with
   std::atomic<size_t> bytes{0};
   uint64_t last_used = 0;
 };
 
 namespace {
-
-constexpr char kCandidateMagic[8] = {'L', 'M', 'C', 'A', 'N', 'D', '1', '\0'};
-constexpr char kProvenanceMagic[8] = {'L', 'M', 'P', 'R', 'O', 'V', '1', '\0'};
-
-// Per point in provenance.bin: where it is and what the merge chose.
-struct PointInfo {
-  double x, y, z;
-  float score;
-  int32_t image_id;
-  uint8_t rgb[3];
-  uint8_t pad[5];
-};
-static_assert(sizeof(PointInfo) == 40, "provenance.bin layout");
 
 double Now() {
   return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
@@ -100,74 +92,6 @@ void Rename(const std::string& from, const std::string& to) {
   std::error_code ec;
   fs::rename(from, to, ec);
   if (ec) throw InternalError("rename " + from + " -> " + to + ": " + ec.message());
-}
-
-void WriteCandidates(const std::string& path, const ImageResult& result,
-                     const CandidateList& candidates) {
-  AtomicFile file(path);
-  std::ofstream& out = file.stream();
-  const std::string j = ImageResultToJson(result);
-  const uint32_t jn = static_cast<uint32_t>(j.size());
-  const uint64_t n = candidates.size();
-  out.write(kCandidateMagic, 8);
-  out.write(reinterpret_cast<const char*>(&jn), 4);
-  out.write(j.data(), jn);
-  out.write(reinterpret_cast<const char*>(&n), 8);
-  out.write(reinterpret_cast<const char*>(candidates.data()), n * sizeof(Candidate));
-  file.Commit();
-}
-
-void ReadCandidates(const std::string& path, ImageResult* result, CandidateList* candidates) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw InternalError(path + ": missing candidates");
-  char magic[8];
-  uint32_t jn = 0;
-  uint64_t n = 0;
-  in.read(magic, 8);
-  in.read(reinterpret_cast<char*>(&jn), 4);
-  if (!in || std::memcmp(magic, kCandidateMagic, 8) != 0)
-    throw InternalError(path + ": not a candidate file");
-  std::string j(jn, '\0');
-  in.read(j.data(), jn);
-  in.read(reinterpret_cast<char*>(&n), 8);
-  *result = ImageResultFromJson(j, path);
-  candidates->resize(n);
-  in.read(reinterpret_cast<char*>(candidates->data()), n * sizeof(Candidate));
-  if (!in) throw InternalError(path + ": truncated candidate file");
-}
-
-// CSR over points, candidates of a point in image order, plus what the merge chose.
-void WriteProvenance(const std::string& path, const PointCloud& map, const ColorizeResult& r) {
-  const uint64_t num_points = map.size();
-  std::vector<uint64_t> offsets(num_points + 1, 0);
-  for (const CandidateList& list : r.candidates)
-    for (const Candidate& c : list) ++offsets[c.point + 1];
-  for (uint64_t i = 0; i < num_points; ++i) offsets[i + 1] += offsets[i];
-  std::vector<Candidate> records(offsets.back());
-  std::vector<uint64_t> fill(offsets.begin(), offsets.end() - 1);
-  for (const CandidateList& list : r.candidates)
-    for (const Candidate& c : list) records[fill[c.point]++] = c;
-  std::vector<PointInfo> info(num_points);
-  for (uint64_t i = 0; i < num_points; ++i) {
-    PointInfo& p = info[i];
-    std::memset(&p, 0, sizeof(p));
-    p.x = map.positions[i].x();
-    p.y = map.positions[i].y();
-    p.z = map.positions[i].z();
-    p.score = r.merged.score[i];
-    p.image_id = r.merged.image_id[i];
-    for (int k = 0; k < 3; ++k) p.rgb[k] = r.merged.rgb[i][k];
-  }
-  AtomicFile file(path);
-  std::ofstream& out = file.stream();
-  const uint64_t total = records.size();
-  out.write(kProvenanceMagic, 8);
-  out.write(reinterpret_cast<const char*>(&num_points), 8);
-  out.write(reinterpret_cast<const char*>(&total), 8);
-  out.write(reinterpret_cast<const char*>(offsets.data()), offsets.size() * 8);
-  out.write(reinterpret_cast<const char*>(info.data()), info.size() * sizeof(PointInfo));
-  out.write(reinterpret_cast<const char*>(records.data()), total * sizeof(Candidate));
-  file.Commit();
 }
 
 json PoseExact(const Rigid3d& p) {
@@ -225,15 +149,6 @@ std::map<std::string, Camera> LoadCameras(const std::string& dir) {
     cameras.emplace(name, ReadCameraYaml(e.path().string(), name));
   }
   return cameras;
-}
-
-size_t EstimateBytes(const SessionData& d) {
-  size_t n = 0;
-  if (d.map)
-    n += d.map->size() * (24 + 4 * !d.map->intensity.empty() + 8 * !d.map->timestamp.empty());
-  if (d.prepared) n += d.prepared->geometry.size() * 28;
-  if (d.nearest) n += d.nearest->MemoryBytes();
-  return n;
 }
 
 std::string MapFile(const std::string& dir, const std::string& format) {
@@ -486,32 +401,46 @@ std::string SessionStore::NewUploadPath(const std::string& sid) {
 std::string SessionStore::InstallMap(const std::string& sid, const std::string& upload,
                                      const std::string& format_name) {
   RequireSession(sid);
-  const std::string shown = "map." + format_name;
-  PointCloud cloud;
-  try {
-    cloud = ReadMap(upload, ParseMapFormat(format_name));
-    LIMNER_CHECK(cloud.size() > 0, upload << ": the map holds no points");
-    LIMNER_CHECK(cloud.size() < (1ull << 32), "maps of 2^32 points or more need the tile store");
-  } catch (const Error& e) {
-    RemoveQuietly(upload);
-    Rethrow(e, upload, shown);
-  }
   RequireIdle(sid);
+  const std::string shown = "map." + format_name;
   const std::string dir = SessionDir(sid);
-  for (const char* f : {"ply", "pcd", "las"})
-    if (f != format_name) RemoveQuietly(MapFile(dir, f));
-  Rename(upload, MapFile(dir, format_name));
-  catalog_->SetMap(sid, format_name, static_cast<int64_t>(cloud.size()));
-  DropData(sid);
-  auto data = Data(sid);
-  {
-    std::lock_guard<std::mutex> lock(data->mutex);
-    data->map = std::make_unique<PointCloud>(std::move(cloud));
-    data->bytes = EstimateBytes(*data);
+  ParseMapFormat(format_name);
+  // The upload is validated by ingesting it into the session's tile store:
+  // the same streaming readers, so a map of any size is checked in bounded
+  // memory. The previous map stays aside until the new one is in.
+  const std::string map_path = MapFile(dir, format_name);
+  const std::string kept = dir + "/map.previous";
+  std::string previous;
+  for (const char* f : {"ply", "pcd", "las"}) {
+    if (fs::exists(MapFile(dir, f))) {
+      previous = f;
+      Rename(MapFile(dir, f), kept);
+    }
   }
+  DropData(sid);
+  PrepareStoreResult prepared;
+  try {
+    Rename(upload, map_path);
+    PrepareStoreOptions prepare;
+    prepare.threads = options_.threads;
+    prepare.cache_mb = SessionCacheMb();
+    prepared = PrepareColoringStore(map_path, TileStoreDir(sid),
+                                    EngineOptions({}, options_.threads), prepare);
+    LIMNER_CHECK(prepared.points > 0, map_path << ": the map holds no points");
+  } catch (const Error& e) {
+    RemoveQuietly(map_path);
+    RemoveQuietly(upload);
+    if (!previous.empty()) Rename(kept, MapFile(dir, previous));
+    // The store now holds the rejected map (incomplete): the next job
+    // re-ingests the kept one.
+    Rethrow(e, map_path, shown);
+  }
+  RemoveQuietly(kept);
+  catalog_->SetMap(sid, format_name, static_cast<int64_t>(prepared.points));
+  const TileStore store(TileStoreDir(sid));
   return json{{"format", format_name},
-              {"points", data->map->size()},
-              {"has_intensity", data->map->has_intensity()}}
+              {"points", prepared.points},
+              {"has_intensity", store.has_intensity()}}
       .dump();
 }
 
@@ -736,61 +665,73 @@ void SessionStore::RunImageJob(const JobRow& job) {
   const BundleImage& entry = m.images[job.image_index];
   const std::map<std::string, Camera> cameras = LoadCameras(SessionDir(job.session) + "/cameras");
   LIMNER_CHECK(cameras.count(entry.camera), "unknown camera '" << entry.camera << "'");
-  const ColorizeOptions options = EngineOptions(m, options_.threads);
   std::shared_ptr<SessionData> data = Data(job.session);
-  {
-    std::lock_guard<std::mutex> lock(data->mutex);
-    LoadMapLocked(job.session, data.get());
-    if (!data->prepared)
-      data->prepared = std::make_unique<PreparedSession>(PrepareSession(*data->map, options));
-    data->bytes = EstimateBytes(*data);
-  }
+  const std::shared_ptr<ColoringSession> session = OpenStore(job.session, job.run, data.get());
+  ColoringSession& coloring = *session;
   CandidateList candidates;
-  const ImageResult r = limner::RunImageJob(*data->prepared, entry, cameras.at(entry.camera),
-                                            job.image_index, options, &candidates);
-  WriteCandidates(run_dir + "/img-" + std::to_string(job.image_index) + ".cand", r, candidates);
+  const ImageResult r =
+      coloring.RunImage(entry, cameras.at(entry.camera), job.image_index, &candidates);
+  WriteCandidateSpill(run_dir + "/img-" + std::to_string(job.image_index) + ".cand", r, candidates);
 }
 
-void SessionStore::LoadMapLocked(const std::string& sid, SessionData* data) {
-  if (data->map) return;
+std::shared_ptr<ColoringSession> SessionStore::OpenStore(const std::string& sid, int64_t run,
+                                                         SessionData* data) {
+  std::lock_guard<std::mutex> lock(data->mutex);
+  if (data->coloring && (run < 0 || data->run == run)) return data->coloring;
   const SessionRow row = RequireSession(sid);
-  data->map = std::make_unique<PointCloud>(ReadMap(MapFile(SessionDir(sid), row.map_format)));
-  data->bytes = EstimateBytes(*data);
+  if (row.map_format.empty()) throw Conflict("session '" + sid + "' has no map yet");
+  if (run < 0) run = row.run;
+  Manifest m;
+  const std::string manifest = RunDir(sid, run) + "/manifest.json";
+  std::error_code ec;
+  if (fs::is_regular_file(manifest, ec)) m = ReadManifest(manifest);
+  const ColorizeOptions options = EngineOptions(m, options_.threads);
+  // Normally a no-op (the upload prepared the store); after a crash during
+  // an upload or a rejected upload it re-ingests the kept map.
+  PrepareStoreOptions prepare;
+  prepare.threads = options_.threads;
+  prepare.cache_mb = SessionCacheMb();
+  const PrepareStoreResult prepared = PrepareColoringStore(MapFile(SessionDir(sid), row.map_format),
+                                                           TileStoreDir(sid), options, prepare);
+  data->coloring.reset();  // its cache's memory goes before the new one's
+  data->coloring = std::make_shared<ColoringSession>(TileStoreDir(sid), options, SessionCacheMb());
+  data->coloring->set_normals_ms(prepared.normals_seconds * 1e3);
+  data->run = run;
+  data->bytes = SessionCacheMb() << 20;
+  return data->coloring;
+}
+
+size_t SessionStore::SessionCacheMb() const {
+  // Two sessions open at once (two job workers) share the budget.
+  return std::max<size_t>(16, options_.cache_mb / 2);
 }
 
 void SessionStore::RunMergeJob(const JobRow& job) {
   const std::string run_dir = RunDir(job.session, job.run);
   const Manifest m = ReadManifest(run_dir + "/manifest.json");
-  const ColorizeOptions options = EngineOptions(m, options_.threads);
   std::map<int64_t, JobRow> image_jobs;
   for (const JobRow& j : queue_->List(job.session))
     if (j.kind == "image" && j.run == job.run) image_jobs[j.image_index] = j;
   std::shared_ptr<SessionData> data = Data(job.session);
-  {
-    std::lock_guard<std::mutex> lock(data->mutex);
-    LoadMapLocked(job.session, data.get());
-  }
-  const PointCloud& map = *data->map;
-  ColorizeResult result;
-  result.images.resize(m.images.size());
-  result.candidates.resize(m.images.size());
+  const std::shared_ptr<ColoringSession> session = OpenStore(job.session, job.run, data.get());
+  ColoringSession& coloring = *session;
+  std::vector<ImageResult> images(m.images.size());
+  auto spill = [&](size_t i) { return run_dir + "/img-" + std::to_string(i) + ".cand"; };
   for (size_t i = 0; i < m.images.size(); ++i) {
     auto it = image_jobs.find(static_cast<int64_t>(i));
     if (it == image_jobs.end()) throw InternalError("merge: no job for image " + std::to_string(i));
-    if (it->second.state == "failed") {
-      result.images[i] = FailedImageResult(m.images[i], it->second.error);
-      continue;
-    }
-    ReadCandidates(run_dir + "/img-" + std::to_string(i) + ".cand", &result.images[i],
-                   &result.candidates[i]);
-    result.images_ms += result.images[i].time_ms;
+    if (it->second.state == "failed")
+      images[i] = FailedImageResult(m.images[i], it->second.error);
+    else
+      ReadCandidateSpill(spill(i), &images[i], nullptr);
   }
-  if (data->prepared) result.normals_ms = data->prepared->normals_ms;
-  FinishSession(map.size(), options, &result);
-  WriteColoredPly(run_dir + "/colored.ply", ToColoredCloud(map, result.merged));
-  WriteProvenance(run_dir + "/provenance.bin", map, result);
-  WriteReport(run_dir + "/report.json", result);
-  catalog_->SetResult(job.session, "done", "", static_cast<int64_t>(result.merged.colored));
+  const ColoringSummary summary = coloring.Finish(&images, [&](size_t i, CandidateList* list) {
+    ImageResult ignored;
+    ReadCandidateSpill(spill(i), &ignored, list);
+  });
+  coloring.WriteColoredPly(run_dir + "/colored.ply");
+  WriteReport(run_dir + "/report.json", ToReportResult(images, summary));
+  catalog_->SetResult(job.session, "done", "", static_cast<int64_t>(summary.colored));
   // Earlier runs' outputs are superseded now; keeping them would grow the
   // data dir by a map's candidates per re-process.
   std::error_code ec;
@@ -853,29 +794,31 @@ std::string SessionStore::ExportPath(const std::string& sid, const std::string& 
   if (format == "pcd") {
     const std::string pcd = RunDir(sid, row.run) + "/colored.pcd";
     if (fs::is_regular_file(pcd, ec)) return pcd;
-    const ColoredCloud cloud = ReadColoredPly(colored);
     AtomicFile file(pcd);
     std::ofstream& out = file.stream();
-    const size_t n = cloud.size();
+    const uint64_t n = PlyVertexCount(colored);
     out << "# .PCD v0.7 - written by limnerd\nVERSION 0.7\n"
         << "FIELDS x y z rgb source_index image_id score\nSIZE 8 8 8 4 4 4 4\n"
         << "TYPE F F F U U I F\nCOUNT 1 1 1 1 1 1 1\nWIDTH " << n << "\nHEIGHT 1\n"
         << "VIEWPOINT 0 0 0 1 0 0 0\nPOINTS " << n << "\nDATA binary\n";
-    for (size_t i = 0; i < n; ++i) {
-      const uint32_t rgb = (uint32_t{cloud.rgb[i][0]} << 16) | (uint32_t{cloud.rgb[i][1]} << 8) |
-                           uint32_t{cloud.rgb[i][2]};
-      out.write(reinterpret_cast<const char*>(cloud.positions[i].data()), 24);
-      out.write(reinterpret_cast<const char*>(&rgb), 4);
-      out.write(reinterpret_cast<const char*>(&cloud.source_index[i]), 4);
-      out.write(reinterpret_cast<const char*>(&cloud.image_id[i]), 4);
-      out.write(reinterpret_cast<const char*>(&cloud.score[i]), 4);
-    }
+    // In chunks: exports of maps larger than memory.
+    ReadColoredPlyChunks(colored, size_t{1} << 18, [&](const ColoredCloud& cloud) {
+      for (size_t i = 0; i < cloud.size(); ++i) {
+        const uint32_t rgb = (uint32_t{cloud.rgb[i][0]} << 16) | (uint32_t{cloud.rgb[i][1]} << 8) |
+                             uint32_t{cloud.rgb[i][2]};
+        out.write(reinterpret_cast<const char*>(cloud.positions[i].data()), 24);
+        out.write(reinterpret_cast<const char*>(&rgb), 4);
+        out.write(reinterpret_cast<const char*>(&cloud.source_index[i]), 4);
+        out.write(reinterpret_cast<const char*>(&cloud.image_id[i]), 4);
+        out.write(reinterpret_cast<const char*>(&cloud.score[i]), 4);
+      }
+    });
     file.Commit();
     return pcd;
   }
   if (format == "las") {
     const std::string las = RunDir(sid, row.run) + "/colored.las";
-    if (!fs::is_regular_file(las, ec)) WriteColoredLas(las, ReadColoredPly(colored));
+    if (!fs::is_regular_file(las, ec)) ConvertColoredPlyToLas(colored, las);
     return las;
   }
   LIMNER_THROW("export format '" << format << "' is not supported (use ply, pcd or las)");
@@ -884,38 +827,23 @@ std::string SessionStore::ExportPath(const std::string& sid, const std::string& 
 std::string SessionStore::ProvenanceJson(const std::string& sid, uint64_t index) {
   const SessionRow row = RequireSession(sid);
   const std::string run_dir = RunDir(sid, row.run);
-  const std::string path = run_dir + "/provenance.bin";
-  std::ifstream in(path, std::ios::binary);
-  if (row.result != "done" || !in)
+  std::error_code ec;
+  if (row.result != "done" || !fs::is_regular_file(run_dir + "/report.json", ec))
     throw Conflict("session '" + sid + "' has no colored map yet: POST process and wait");
-  char magic[8];
-  uint64_t num_points = 0, total = 0;
-  in.read(magic, 8);
-  in.read(reinterpret_cast<char*>(&num_points), 8);
-  in.read(reinterpret_cast<char*>(&total), 8);
-  if (!in || std::memcmp(magic, kProvenanceMagic, 8) != 0)
-    throw InternalError(path + ": not a provenance file");
+  std::shared_ptr<SessionData> data = Data(sid);
+  const std::shared_ptr<ColoringSession> session = OpenStore(sid, -1, data.get());
+  const ColoringSession& coloring = *session;
+  const uint64_t num_points = coloring.points();
   if (index >= num_points)
     throw NotFound("point " + std::to_string(index) + " not found: the map has " +
                    std::to_string(num_points) + " points (source_index 0.." +
                    std::to_string(num_points - 1) + ")");
-  const uint64_t header = 24;
-  uint64_t range[2];
-  in.seekg(header + index * 8);
-  in.read(reinterpret_cast<char*>(range), 16);
-  PointInfo info;
-  in.seekg(header + (num_points + 1) * 8 + index * sizeof(PointInfo));
-  in.read(reinterpret_cast<char*>(&info), sizeof(info));
-  std::vector<Candidate> cands(range[1] - range[0]);
-  in.seekg(header + (num_points + 1) * 8 + num_points * sizeof(PointInfo) +
-           range[0] * sizeof(Candidate));
-  in.read(reinterpret_cast<char*>(cands.data()), cands.size() * sizeof(Candidate));
-  if (!in) throw InternalError(path + ": truncated");
+  const Provenance p = coloring.Lookup(static_cast<uint32_t>(index));
 
   const json report = json::parse(ReadText(run_dir + "/report.json"));
   const json& images = report.at("images");
   json list = json::array();
-  for (const Candidate& c : cands) {
+  for (const Candidate& c : p.candidates) {
     const json& im = images.at(c.image);
     const float gain = im.value("exposure_gain", 1.0f);
     const Rgb compensated = CompensatedColor(c, gain);
@@ -931,14 +859,14 @@ std::string SessionStore::ProvenanceJson(const std::string& sid, uint64_t index)
                     {"score", c.score},
                     {"at_depth_edge", (c.flags & kCandidateAtDepthEdge) != 0},
                     {"near_border", (c.flags & kCandidateNearBorder) != 0},
-                    {"chosen", static_cast<int32_t>(c.image) == info.image_id}});
+                    {"chosen", static_cast<int32_t>(c.image) == p.chosen_image}});
   }
   return json{{"source_index", index},
-              {"position", {info.x, info.y, info.z}},
-              {"rgb", {info.rgb[0], info.rgb[1], info.rgb[2]}},
-              {"image_id", info.image_id},
-              {"image", info.image_id >= 0 ? images.at(info.image_id).at("name") : json(nullptr)},
-              {"score", info.score},
+              {"position", {p.position.x(), p.position.y(), p.position.z()}},
+              {"rgb", {p.rgb[0], p.rgb[1], p.rgb[2]}},
+              {"image_id", p.chosen_image},
+              {"image", p.chosen_image >= 0 ? images.at(p.chosen_image).at("name") : json(nullptr)},
+              {"score", p.score},
               {"merge", report.value("merge", "")},
               {"candidates", list}}
       .dump();
@@ -948,15 +876,12 @@ std::string SessionStore::NearestJson(const std::string& sid, double x, double y
   const SessionRow row = RequireSession(sid);
   if (row.map_format.empty()) throw Conflict("session '" + sid + "' has no map yet");
   std::shared_ptr<SessionData> data = Data(sid);
-  std::lock_guard<std::mutex> lock(data->mutex);
-  LoadMapLocked(sid, data.get());
-  if (!data->nearest) data->nearest = std::make_unique<NearestIndex>(data->map->positions);
-  data->bytes = EstimateBytes(*data);
-  const size_t i = data->nearest->Nearest(Eigen::Vector3d(x, y, z));
-  const Eigen::Vector3d p = data->map->positions.at(i);
-  return json{{"source_index", i},
-              {"position", {p.x(), p.y(), p.z()}},
-              {"distance", (p - Eigen::Vector3d(x, y, z)).norm()}}
+  const std::shared_ptr<ColoringSession> session = OpenStore(sid, -1, data.get());
+  const ColoringSession& coloring = *session;
+  const NearestPoint n = FindNearestPoint(coloring.store(), coloring.cache(), {x, y, z});
+  return json{{"source_index", n.source_index},
+              {"position", {n.position.x(), n.position.y(), n.position.z()}},
+              {"distance", n.distance}}
       .dump();
 }
 

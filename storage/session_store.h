@@ -4,10 +4,12 @@
 //     map.{ply,pcd,las}  cameras/NAME.yaml  images/FILE  trajectory.txt
 //     extrinsic.yaml  uploads/ (bodies being received)
 //     runs/N/  manifest.json  img-K.cand (per image job)  colored.ply
-//              report.json  provenance.bin (after the merge job)
-// Maps are processed in memory for now (the engine's in-memory path, a
-// bounded LRU cache of loaded maps and their normals); the tile store will
-// replace the session directories and the cache, not the catalog or queue.
+//              report.json (after the merge job)
+//     store/  the session's tile store (storage/coloring_session.h): the
+//             map in tiles with normals, LOD, candidates and merged colors
+// Sessions are processed through the tile store, the same code path as
+// `limner colorize`; memory is bounded by the tile caches (--cache-mb),
+// not by the maps.
 // Results and JSON answers are strings so callers need no JSON library.
 #pragma once
 
@@ -35,7 +37,8 @@ struct StoreOptions {
   std::function<void(const std::string&)> log;  // one line per event
 };
 
-struct SessionData;  // loaded map, normals, kd-tree (session_store.cc)
+struct SessionData;  // the opened tile store (session_store.cc)
+class ColoringSession;
 
 class SessionStore {
  public:
@@ -101,8 +104,11 @@ class SessionStore {
   std::string RunDir(const std::string& sid, int64_t run) const;
   std::shared_ptr<SessionData> Data(const std::string& sid);
   void DropData(const std::string& sid);
-  // Reads the session's map into `data` unless loaded; data->mutex held.
-  void LoadMapLocked(const std::string& sid, SessionData* data);
+  // The session's tile store opened with run `run`'s options (-1: any run,
+  // the last run's options if it must be opened), prepared if needed.
+  std::shared_ptr<ColoringSession> OpenStore(const std::string& sid, int64_t run,
+                                             SessionData* data);
+  size_t SessionCacheMb() const;
   void WorkerLoop();
   void RunImageJob(const JobRow& job);
   void RunMergeJob(const JobRow& job);

@@ -1,24 +1,202 @@
 #include "storage/tile_normals.h"
 
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <Eigen/Eigenvalues>
+#include <Eigen/Geometry>
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <iterator>
+#include <mutex>
+#include <sstream>
 #include <tuple>
+#include <unordered_map>
 
 #include "engine/core/atomic_file.h"
 #include "engine/core/check.h"
+#include "engine/parallel.h"
 #include "storage/tile_cache.h"
 #include "storage/tile_store.h"
 
 namespace limner::storage {
+namespace fs = std::filesystem;
 namespace {
 
 std::string NormalsPath(const TileStore& store, uint32_t id) {
   return store.dir() + "/normals/" + std::to_string(id) + ".bin";
+}
+std::string ParamsPath(const TileStore& store) { return store.dir() + "/normals/params"; }
+std::string CompletePath(const TileStore& store) { return store.dir() + "/normals/complete"; }
+
+std::string ParamsText(const TileNormalOptions& o) {
+  std::ostringstream s;
+  s.precision(17);
+  s << "neighbors " << o.normals.neighbors << "\nhalo_m " << o.halo_m << "\n";
+  return s.str();
+}
+
+std::string ReadAll(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return "";
+  return std::string(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+}
+
+// Size and checksum of a normals file for a tile of n points.
+bool ValidNormals(const std::string& buf, size_t n) {
+  if (buf.size() != 8 + n * 16 + 8) return false;
+  uint64_t count = 0, sum = 0;
+  std::memcpy(&count, buf.data(), 8);
+  std::memcpy(&sum, buf.data() + buf.size() - 8, 8);
+  return count == n && sum == Checksum64(buf.data(), buf.size() - 8);
+}
+
+// A temporary beside the target, renamed into place: readers never see half
+// a file; durability comes from one filesystem sync at the end of the stage.
+void WriteRenamed(const std::string& path, const std::string& content) {
+  const std::string tmp = path + ".tmp";
+  {
+    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
+    out.write(content.data(), static_cast<std::streamsize>(content.size()));
+    out.close();
+    LIMNER_CHECK(out, tmp << ": write failed");
+  }
+  std::error_code ec;
+  fs::rename(tmp, path, ec);
+  LIMNER_CHECK(!ec, "rename " << tmp << " -> " << path << ": " << ec.message());
+}
+
+// Exact k nearest neighbours on a uniform grid of cells: the query visits
+// rings of cells around its own until the k-th distance found is within the
+// ring's reach. Measured on the default synthetic map (1.2 M points, 38
+// tiles, 0.93 M halo points, 2 threads): the halo copy takes 0.2
+// thread-seconds, the k-NN queries and fits 16 with PCL's kd-tree (FLANN)
+// and 11.6 with this grid; the same neighbours (ties aside), so the same
+// normals as the in-memory path within float rounding (tested).
+class GridKnn {
+ public:
+  GridKnn(const std::vector<Eigen::Vector3f>& points, float cell) : points_(points), cell_(cell) {
+    inv_cell_ = 1.0f / cell;
+    std::vector<std::pair<uint64_t, uint32_t>> keyed(points.size());
+    for (uint32_t i = 0; i < points.size(); ++i) keyed[i] = {Key(CellOf(points[i])), i};
+    std::sort(keyed.begin(), keyed.end());
+    order_.resize(points.size());
+    for (size_t i = 0; i < keyed.size(); ++i) order_[i] = keyed[i].second;
+    cells_.reserve(keyed.size() / 4 + 16);
+    for (size_t b = 0; b < keyed.size();) {
+      size_t e = b;
+      while (e < keyed.size() && keyed[e].first == keyed[b].first) ++e;
+      cells_.emplace(keyed[b].first, std::make_pair(uint32_t(b), uint32_t(e)));
+      b = e;
+    }
+  }
+
+  // Up to k neighbours of point q (itself included, as PCL includes it).
+  int Search(const Eigen::Vector3f& q, int k, std::vector<int>* idx, std::vector<float>* d2) {
+    heap_.clear();
+    const Eigen::Vector3i c = CellOf(q);
+    auto offer = [&](uint32_t p) {
+      const float dd = (points_[p] - q).squaredNorm();
+      if (static_cast<int>(heap_.size()) < k) {
+        heap_.push_back({dd, p});
+        std::push_heap(heap_.begin(), heap_.end());
+      } else if (dd < heap_.front().first) {
+        std::pop_heap(heap_.begin(), heap_.end());
+        heap_.back() = {dd, p};
+        std::push_heap(heap_.begin(), heap_.end());
+      }
+    };
+    constexpr int kMaxRing = 6;
+    bool certified = false;
+    for (int r = 0; r <= kMaxRing && !certified; ++r) {
+      for (int dx = -r; dx <= r; ++dx)
+        for (int dy = -r; dy <= r; ++dy)
+          for (int dz = -r; dz <= r; ++dz) {
+            if (std::max({std::abs(dx), std::abs(dy), std::abs(dz)}) != r) continue;  // shell
+            auto it = cells_.find(Key({c.x() + dx, c.y() + dy, c.z() + dz}));
+            if (it == cells_.end()) continue;
+            for (uint32_t j = it->second.first; j < it->second.second; ++j) offer(order_[j]);
+          }
+      // Every point not visited yet is farther than r cells from q.
+      const float reach = r * cell_;
+      certified = static_cast<int>(heap_.size()) == k && heap_.front().first <= reach * reach;
+    }
+    if (!certified) {  // an isolated point: scan everything (rare, exact)
+      heap_.clear();
+      for (uint32_t p = 0; p < points_.size(); ++p) offer(p);
+    }
+    const int found = static_cast<int>(heap_.size());
+    for (int i = 0; i < found; ++i) {
+      (*idx)[i] = static_cast<int>(heap_[i].second);
+      (*d2)[i] = heap_[i].first;
+    }
+    return found;
+  }
+
+ private:
+  Eigen::Vector3i CellOf(const Eigen::Vector3f& p) const {
+    return {static_cast<int>(std::floor(p.x() * inv_cell_)),
+            static_cast<int>(std::floor(p.y() * inv_cell_)),
+            static_cast<int>(std::floor(p.z() * inv_cell_))};
+  }
+  static uint64_t Key(const Eigen::Vector3i& c) {
+    return (uint64_t(uint32_t(c.x()) & 0x1fffff) << 42) |
+           (uint64_t(uint32_t(c.y()) & 0x1fffff) << 21) | (uint64_t(uint32_t(c.z()) & 0x1fffff));
+  }
+  const std::vector<Eigen::Vector3f>& points_;
+  float cell_, inv_cell_;
+  std::vector<uint32_t> order_;
+  std::unordered_map<uint64_t, std::pair<uint32_t, uint32_t>> cells_;
+  std::vector<std::pair<float, uint32_t>> heap_;
+};
+
+// EstimateNormalsInPlace's plane fit (mean, covariance, smallest
+// eigenvector; spacing = mean distance to the neighbours) for the first
+// `own` points, on grid neighbours.
+void FitWithGrid(SurfaceGeometry* g, size_t own, int neighbors) {
+  const size_t n = g->positions.size();
+  g->normals.assign(own, Eigen::Vector3f::Zero());
+  g->spacing.assign(own, 0.0f);
+  if (n < 3) return;
+  // A cell of about the local spacing x 2 keeps the first rings small.
+  Eigen::AlignedBox3f box;
+  for (const auto& p : g->positions) box.extend(p);
+  const Eigen::Vector3f ext = box.sizes().cwiseMax(1e-3f);
+  const float area = ext.x() * ext.y() + ext.y() * ext.z() + ext.x() * ext.z();
+  const float cell = std::max(1e-3f, std::sqrt(area / std::max<size_t>(1, n)) * 3.0f);
+  GridKnn grid(g->positions, cell);
+  const int k = std::min<int>(neighbors, static_cast<int>(n));
+  std::vector<int> idx(k);
+  std::vector<float> d2(k);
+  for (size_t i = 0; i < own; ++i) {
+    const int found = grid.Search(g->positions[i], k, &idx, &d2);
+    if (found < 3) continue;
+    Eigen::Vector3f mean = Eigen::Vector3f::Zero();
+    double dist_sum = 0;
+    int dist_count = 0;
+    for (int j = 0; j < found; ++j) {
+      mean += g->positions[idx[j]];
+      if (d2[j] > 0) {
+        dist_sum += std::sqrt(d2[j]);
+        ++dist_count;
+      }
+    }
+    mean /= static_cast<float>(found);
+    Eigen::Matrix3f cov = Eigen::Matrix3f::Zero();
+    for (int j = 0; j < found; ++j) {
+      const Eigen::Vector3f d = g->positions[idx[j]] - mean;
+      cov += d * d.transpose();
+    }
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3f> es;
+    es.computeDirect(cov);
+    g->normals[i] = es.eigenvectors().col(0).normalized();
+    g->spacing[i] = dist_count > 0 ? static_cast<float>(dist_sum / dist_count) : 0.0f;
+  }
 }
 
 }  // namespace
@@ -28,52 +206,111 @@ void TileNormalOptions::Validate() const {
   LIMNER_CHECK(halo_m >= 0 && std::isfinite(halo_m), "halo_m must be >= 0, got " << halo_m);
 }
 
+bool TileNormalsComplete(const TileStore& store, const TileNormalOptions& options) {
+  return ReadAll(CompletePath(store)) == ParamsText(options);
+}
+
 TileNormalResult EstimateTileNormals(const TileStore& store, TileCache* cache,
                                      const TileNormalOptions& options) {
   options.Validate();
   const auto t0 = std::chrono::steady_clock::now();
   TileNormalResult r;
-  std::filesystem::create_directories(store.dir() + "/normals");
+  const std::string params = ParamsText(options);
+  if (ReadAll(ParamsPath(store)) != params) {
+    // Normals of other options (or of an unknown run) are not resumed.
+    std::error_code ec;
+    fs::remove_all(store.dir() + "/normals", ec);
+    LIMNER_CHECK(!ec, store.dir() << "/normals: cannot remove: " << ec.message());
+    fs::create_directories(store.dir() + "/normals");
+    WriteFileAtomically(ParamsPath(store), params);
+  }
+  std::error_code ec;
+  fs::remove(CompletePath(store), ec);
   // Key order keeps a tile's neighbours recently used, so the cache hits.
   std::vector<const TileInfo*> order;
   for (const TileInfo& t : store.tiles()) order.push_back(&t);
   std::sort(order.begin(), order.end(), [](const TileInfo* a, const TileInfo* b) {
     return std::tie(a->key.x, a->key.y, a->key.z) < std::tie(b->key.x, b->key.y, b->key.z);
   });
-  for (const TileInfo* info : order) {
-    const auto tile = cache->Get(info->id);
-    SurfaceGeometry g;
-    g.origin = tile->origin;
-    g.positions = tile->positions;
-    const size_t own = g.positions.size();
-    Eigen::AlignedBox3d halo = info->bounds;
-    halo.min().array() -= options.halo_m;
-    halo.max().array() += options.halo_m;
-    for (int dx = -1; dx <= 1; ++dx)
-      for (int dy = -1; dy <= 1; ++dy)
-        for (int dz = -1; dz <= 1; ++dz) {
-          if (dx == 0 && dy == 0 && dz == 0) continue;
-          const TileInfo* nb =
-              store.FindTile({info->key.x + dx, info->key.y + dy, info->key.z + dz});
-          if (!nb || !nb->bounds.intersects(halo)) continue;
-          const auto other = cache->Get(nb->id);
-          const Eigen::Vector3f shift = (other->origin - tile->origin).cast<float>();
-          for (size_t i = 0; i < other->size(); ++i)
-            if (halo.contains(other->World(i))) g.positions.push_back(other->positions[i] + shift);
+  std::atomic<size_t> tiles{0};
+  std::atomic<uint64_t> points{0}, halo_points{0};
+  std::mutex time_mutex;
+  ParallelFor(
+      order.size(), options.normals.threads,
+      [&](size_t b, size_t e) {
+        // Each tile on one thread: the tiles are the parallelism.
+        NormalOptions fit = options.normals;
+        fit.threads = 1;
+        SurfaceGeometry g;
+        double gather_s = 0, fit_s = 0, write_s = 0;
+        auto lap = [t = std::chrono::steady_clock::now()]() mutable {
+          const auto now = std::chrono::steady_clock::now();
+          const double s = std::chrono::duration<double>(now - t).count();
+          t = now;
+          return s;
+        };
+        for (size_t k = b; k < e; ++k) {
+          const TileInfo* info = order[k];
+          const std::string path = NormalsPath(store, info->id);
+          if (ValidNormals(ReadAll(path), info->point_count)) continue;  // resumed
+          lap();
+          const auto tile = cache->Get(info->id);
+          std::vector<Eigen::Vector3f>& positions = g.positions;
+          positions.assign(tile->positions.begin(), tile->positions.end());
+          const size_t own = positions.size();
+          Eigen::AlignedBox3d halo = info->bounds;
+          halo.min().array() -= options.halo_m;
+          halo.max().array() += options.halo_m;
+          for (int dx = -1; dx <= 1; ++dx)
+            for (int dy = -1; dy <= 1; ++dy)
+              for (int dz = -1; dz <= 1; ++dz) {
+                if (dx == 0 && dy == 0 && dz == 0) continue;
+                const TileInfo* nb =
+                    store.FindTile({info->key.x + dx, info->key.y + dy, info->key.z + dz});
+                if (!nb || !nb->bounds.intersects(halo)) continue;
+                const auto other = cache->Get(nb->id);
+                // The halo box in the neighbour's float frame: one compare
+                // per point instead of a conversion to world coordinates.
+                const Eigen::Vector3f lo = (halo.min() - other->origin).cast<float>();
+                const Eigen::Vector3f hi = (halo.max() - other->origin).cast<float>();
+                const Eigen::Vector3f shift = (other->origin - tile->origin).cast<float>();
+                for (const Eigen::Vector3f& p : other->positions)
+                  if ((p.array() >= lo.array()).all() && (p.array() <= hi.array()).all())
+                    positions.push_back(p + shift);
+              }
+          halo_points += positions.size() - own;
+          gather_s += lap();
+          FitWithGrid(&g, own, fit.neighbors);
+          fit_s += lap();
+          std::string buf;
+          const uint64_t n = own;
+          buf.append(reinterpret_cast<const char*>(&n), 8);
+          buf.append(reinterpret_cast<const char*>(g.normals.data()),
+                     own * sizeof(Eigen::Vector3f));
+          buf.append(reinterpret_cast<const char*>(g.spacing.data()), own * sizeof(float));
+          const uint64_t sum = Checksum64(buf.data(), buf.size());
+          buf.append(reinterpret_cast<const char*>(&sum), 8);
+          WriteRenamed(path, buf);
+          write_s += lap();
+          ++tiles;
+          points += own;
         }
-    r.halo_points += g.positions.size() - own;
-    EstimateNormalsInPlace(&g, options.normals);
-    std::string buf;
-    const uint64_t n = own;
-    buf.append(reinterpret_cast<const char*>(&n), 8);
-    buf.append(reinterpret_cast<const char*>(g.normals.data()), own * sizeof(Eigen::Vector3f));
-    buf.append(reinterpret_cast<const char*>(g.spacing.data()), own * sizeof(float));
-    const uint64_t sum = Checksum64(buf.data(), buf.size());
-    buf.append(reinterpret_cast<const char*>(&sum), 8);
-    WriteFileAtomically(NormalsPath(store, info->id), buf);
-    ++r.tiles;
-    r.points += own;
+        std::lock_guard<std::mutex> lock(time_mutex);
+        r.gather_seconds += gather_s;
+        r.fit_seconds += fit_s;
+        r.write_seconds += write_s;
+      },
+      1);
+  // One sync makes every tile's file durable before the stage says complete.
+  const int dfd = ::open((store.dir() + "/normals").c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (dfd >= 0) {
+    ::syncfs(dfd);
+    ::close(dfd);
   }
+  WriteFileAtomically(CompletePath(store), params);
+  r.tiles = tiles;
+  r.points = points;
+  r.halo_points = halo_points;
   r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return r;
 }

@@ -28,11 +28,22 @@ struct TileNormalResult {
   uint64_t points = 0;
   uint64_t halo_points = 0;
   double seconds = 0;
+  // Summed over the worker threads: where the time goes.
+  double gather_seconds = 0;  // reading tiles, copying the halo
+  double fit_seconds = 0;     // kd-tree builds, k-NN queries, plane fits
+  double write_seconds = 0;
 };
 
 // Reads tiles through the cache (each tile is also a neighbour of 26 others).
+// Tiles run in parallel (options.normals.threads), each on one thread.
+// Resumable: tiles whose normals file is already there (and verifies) for
+// the same options are kept; files of other options are discarded first.
+// DIR/normals/complete records the options once every tile has its file.
 TileNormalResult EstimateTileNormals(const TileStore& store, TileCache* cache,
                                      const TileNormalOptions& options);
+
+// Whether every tile has normals for these options (neighbours, halo).
+bool TileNormalsComplete(const TileStore& store, const TileNormalOptions& options);
 
 // The tile as the per-image stages consume it: positions relative to the
 // tile origin, normals and spacing from EstimateTileNormals.

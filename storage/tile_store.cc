@@ -249,6 +249,12 @@ TileStore::~TileStore() {
   if (point_tiles_) ::munmap(const_cast<uint32_t*>(point_tiles_), point_tiles_bytes_);
 }
 
+Eigen::AlignedBox3d TileStore::bounds() const {
+  Eigen::AlignedBox3d box;
+  for (const TileInfo& t : tiles_) box.extend(t.bounds);
+  return box;
+}
+
 const TileInfo& TileStore::tile(uint32_t id) const {
   LIMNER_CHECK(id < tiles_.size(),
                "tile " << id << " out of range (" << tiles_.size() << " tiles)");
@@ -281,6 +287,41 @@ uint32_t TileStore::TileOf(uint32_t source_index) const {
   LIMNER_CHECK(source_index < point_count_,
                "source_index " << source_index << " out of range (" << point_count_ << " points)");
   return point_tiles_[source_index];
+}
+
+void TileStore::TilesOf(const std::vector<uint32_t>& source_indices,
+                        std::vector<uint32_t>* tiles) const {
+  const size_t n = source_indices.size();
+  tiles->resize(n);
+  if (n == 0) return;
+  std::vector<uint32_t> order(n);
+  for (uint32_t k = 0; k < n; ++k) order[k] = k;
+  std::sort(order.begin(), order.end(),
+            [&](uint32_t a, uint32_t b) { return source_indices[a] < source_indices[b]; });
+  const std::string path = dir_ + "/point_tiles.bin";
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  LIMNER_CHECK(fd >= 0, path << ": cannot open: " << std::strerror(errno));
+  constexpr size_t kWindow = 16384;  // entries per read: 64 KB
+  std::vector<uint32_t> window(kWindow);
+  uint64_t first = 0, count = 0;  // the window holds [first, first + count)
+  for (uint32_t k : order) {
+    const uint32_t s = source_indices[k];
+    if (s >= point_count_) {
+      ::close(fd);
+      LIMNER_THROW("source_index " << s << " out of range (" << point_count_ << " points)");
+    }
+    if (s < first || s >= first + count) {
+      first = s;
+      count = std::min<uint64_t>(kWindow, point_count_ - s);
+      const ssize_t want = static_cast<ssize_t>(count * 4);
+      if (::pread(fd, window.data(), count * 4, static_cast<off_t>(first * 4)) != want) {
+        ::close(fd);
+        LIMNER_THROW(path << ": short read at entry " << first);
+      }
+    }
+    (*tiles)[k] = window[s - first];
+  }
+  ::close(fd);
 }
 
 PointLocation TileStore::Locate(uint32_t source_index) const {

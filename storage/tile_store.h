@@ -98,6 +98,12 @@ class TileStore {
   TileData ReadTile(uint32_t id) const;
   // source_index -> tile (point_tiles.bin, memory-mapped) -> index in tile.
   uint32_t TileOf(uint32_t source_index) const;
+  // TileOf for many points at once, read from the file in ascending windows
+  // instead of through the mapping: bulk lookups leave no map-sized resident
+  // pages behind. Thread-safe.
+  void TilesOf(const std::vector<uint32_t>& source_indices, std::vector<uint32_t>* tiles) const;
+  // The map's bounding box (union of the tiles' bounds).
+  Eigen::AlignedBox3d bounds() const;
   PointLocation Locate(uint32_t source_index) const;
 
  private:

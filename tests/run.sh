@@ -10,6 +10,9 @@ limner_install_deps
 BUILD="${LIMNER_BUILD_DIR:-$LIMNER_ROOT/build}"
 mkdir -p "$BUILD"
 limner_build "$BUILD"
+echo "== web viewer (npm ci, build)"
+limner_build_web
+limner_install_browser_test_deps
 export LIMNER_BIN="$BUILD/bin"
 export LIMNER_TEST_OUT="${LIMNER_TEST_OUT:-$LIMNER_ROOT/tests/out}"
 mkdir -p "$LIMNER_TEST_OUT"

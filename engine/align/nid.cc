@@ -272,6 +272,14 @@ void PrepareNidSamples(const NidSamples& s, const Camera& camera, const Eigen::M
     out->bin.push_back(s.bin[k]);
     out->frac.push_back(s.frac[k]);
   }
+  const size_t n = out->size();
+  for (auto& a : out->soa) a.resize(n);
+  for (size_t k = 0; k < n; ++k) {
+    const float v[11] = {out->pc[k].x(), out->pc[k].y(), out->pc[k].z(), out->xn[k].x(),
+                         out->xn[k].y(), out->uv[k].x(), out->uv[k].y(), out->J[k][0],
+                         out->J[k][1],   out->J[k][2],   out->J[k][3]};
+    for (int a = 0; a < 11; ++a) out->soa[a][k] = v[a];
+  }
 }
 
 NidValue EvaluateNidLinear(const NidLinearSamples& s, const Eigen::Matrix3f& dR,
@@ -279,16 +287,38 @@ NidValue EvaluateNidLinear(const NidLinearSamples& s, const Eigen::Matrix3f& dR,
   JointHistogram h;
   const float inv_s = 1.0f / level.scale;
   const float max_c = level.width - 1.001f, max_r = level.height - 1.001f;
-  for (size_t k = 0; k < s.size(); ++k) {
-    const Eigen::Vector3f pc = dR * s.pc[k] + dt;
-    if (!(pc.z() > 1e-3f)) continue;
-    const float dx = pc.x() / pc.z() - s.xn[k].x(), dy = pc.y() / pc.z() - s.xn[k].y();
-    const Eigen::Vector4f& J = s.J[k];
-    const float u = s.uv[k].x() + J[0] * dx + J[1] * dy;
-    const float v = s.uv[k].y() + J[2] * dx + J[3] * dy;
-    const float c = (u + 0.5f) * inv_s - 0.5f, r = (v + 0.5f) * inv_s - 0.5f;
-    if (!(c >= 0 && r >= 0 && c <= max_c && r <= max_r)) continue;
-    h.Add(level, c, r, s.bin[k], s.frac[k]);
+  const float r00 = dR(0, 0), r01 = dR(0, 1), r02 = dR(0, 2), r10 = dR(1, 0), r11 = dR(1, 1),
+              r12 = dR(1, 2), r20 = dR(2, 0), r21 = dR(2, 1), r22 = dR(2, 2);
+  const float tx = dt.x(), ty = dt.y(), tz = dt.z();
+  const float *px = s.soa[0].data(), *py = s.soa[1].data(), *pz = s.soa[2].data();
+  const float *xnx = s.soa[3].data(), *xny = s.soa[4].data(), *u0 = s.soa[5].data();
+  const float *v0 = s.soa[6].data(), *j0 = s.soa[7].data(), *j1 = s.soa[8].data();
+  const float *j2 = s.soa[9].data(), *j3 = s.soa[10].data();
+  // Blocks: a branch-free projection the compiler vectorizes, then the
+  // scattered histogram updates in sample order (same sums as one loop).
+  constexpr size_t kBlock = 64;
+  alignas(32) float cs[kBlock], rs[kBlock];
+  alignas(32) int ok[kBlock];
+  const size_t n = s.size();
+  for (size_t b = 0; b < n; b += kBlock) {
+    const size_t m = std::min(kBlock, n - b);
+    for (size_t i = 0; i < m; ++i) {
+      const size_t k = b + i;
+      const float x = r00 * px[k] + r01 * py[k] + r02 * pz[k] + tx;
+      const float y = r10 * px[k] + r11 * py[k] + r12 * pz[k] + ty;
+      const float z = r20 * px[k] + r21 * py[k] + r22 * pz[k] + tz;
+      const int front = z > 1e-3f;
+      const float zs = std::max(z, 1e-3f);  // behind the camera: any finite value
+      const float dx = x / zs - xnx[k], dy = y / zs - xny[k];
+      const float u = u0[k] + j0[k] * dx + j1[k] * dy;
+      const float v = v0[k] + j2[k] * dx + j3[k] * dy;
+      const float c = (u + 0.5f) * inv_s - 0.5f, r = (v + 0.5f) * inv_s - 0.5f;
+      cs[i] = c;
+      rs[i] = r;
+      ok[i] = front & int(c >= 0) & int(r >= 0) & int(c <= max_c) & int(r <= max_r);
+    }
+    for (size_t i = 0; i < m; ++i)
+      if (ok[i]) h.Add(level, cs[i], rs[i], s.bin[b + i], s.frac[b + i]);
   }
   return h.Value();
 }

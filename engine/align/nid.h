@@ -83,6 +83,9 @@ struct NidLinearSamples {
   std::vector<Eigen::Vector4f> J;  // row-major 2x2 d(uv)/d(xn)
   std::vector<uint8_t> bin;
   std::vector<float> frac;
+  // The same per-sample values as separate arrays (pc xyz, xn xy, uv, J0..J3),
+  // so EvaluateNidLinear's projection runs over whole SIMD registers.
+  std::vector<float> soa[11];
   size_t size() const { return pc.size(); }
 };
 

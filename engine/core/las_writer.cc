@@ -4,10 +4,12 @@
 #include <cmath>
 #include <cstring>
 #include <limits>
+#include <memory>
 #include <vector>
 
 #include "engine/core/atomic_file.h"
 #include "engine/core/check.h"
+#include "engine/core/ply_io.h"
 
 namespace limner {
 namespace {
@@ -51,24 +53,22 @@ void PutExtraBytes(Packer& p, uint8_t data_type, const char* name, const char* d
   p.Text(description, 32);
 }
 
-}  // namespace
-
-void WriteColoredLas(const std::string& path, const ColoredCloud& cloud) {
-  const size_t n = cloud.size();
-  Eigen::Vector3d lo = Eigen::Vector3d::Zero(), hi = Eigen::Vector3d::Zero();
-  if (n > 0) {
-    lo = hi = cloud.positions[0];
-    for (const Eigen::Vector3d& p : cloud.positions) lo = lo.cwiseMin(p), hi = hi.cwiseMax(p);
-  }
+Eigen::Vector3d LasOffset(const std::string& path, const Eigen::Vector3d& lo,
+                          const Eigen::Vector3d& hi) {
   const Eigen::Vector3d offset = lo.array().floor();
   const double max_extent = (hi - offset).maxCoeff();
   LIMNER_CHECK(max_extent / kScale < std::numeric_limits<int32_t>::max(),
                path << ": the map spans " << max_extent
                     << " m, more than LAS 32-bit coordinates hold at 1 mm");
+  return offset;
+}
 
-  std::vector<char> head;
-  Packer h(&head);
+std::vector<char> LasPreamble(uint64_t n, const Eigen::Vector3d& offset, const Eigen::Vector3d& lo,
+                              const Eigen::Vector3d& hi) {
   const uint32_t point_offset = kHeaderSize + kVlrHeaderSize + 3 * kExtraBytesDescriptor;
+  std::vector<char> head;
+  head.reserve(point_offset);  // also quiets GCC 12's -Wstringop-overflow false positive
+  Packer h(&head);
   h.Text("LASF", 4);
   h.Put<uint16_t>(0);       // file source id
   h.Put<uint16_t>(1 << 4);  // global encoding: WKT CRS (required for formats 6-10)
@@ -108,12 +108,38 @@ void WriteColoredLas(const std::string& path, const ColoredCloud& cloud) {
   PutExtraBytes(h, 6, "image_id", "report image index, -1 = none");
   PutExtraBytes(h, 9, "score", "reliability of the chosen color");
   LIMNER_CHECK(head.size() == point_offset, "LAS preamble is " << head.size() << " bytes");
+  return head;
+}
 
-  AtomicFile file(path);
-  std::ofstream& out = file.stream();
-  out.write(head.data(), static_cast<std::streamsize>(head.size()));
+}  // namespace
+
+struct ColoredLasWriter::Impl {
+  AtomicFile file;
+  Eigen::Vector3d offset;
+  uint64_t expected = 0, written = 0;
   std::vector<char> block;
-  block.reserve(65536 * (kFormat7Size + kExtraBytes));
+  explicit Impl(const std::string& path) : file(path) {}
+};
+
+ColoredLasWriter::ColoredLasWriter(const std::string& path, uint64_t point_count,
+                                   const Eigen::Vector3d& lo, const Eigen::Vector3d& hi)
+    : path_(path), impl_(std::make_unique<Impl>(path)) {
+  impl_->offset = LasOffset(path, lo, hi);
+  impl_->expected = point_count;
+  const std::vector<char> head = LasPreamble(point_count, impl_->offset, lo, hi);
+  impl_->file.stream().write(head.data(), static_cast<std::streamsize>(head.size()));
+  impl_->block.reserve(65536 * (kFormat7Size + kExtraBytes));
+}
+
+ColoredLasWriter::~ColoredLasWriter() = default;
+
+void ColoredLasWriter::Append(const ColoredCloud& cloud) {
+  const Eigen::Vector3d& offset = impl_->offset;
+  std::vector<char>& block = impl_->block;
+  std::ofstream& out = impl_->file.stream();
+  const size_t n = cloud.size();
+  LIMNER_CHECK(impl_->written + n <= impl_->expected,
+               path_ << ": more points than the " << impl_->expected << " announced");
   for (size_t i = 0; i < n; ++i) {
     Packer p(&block);
     for (int k = 0; k < 3; ++k)
@@ -131,12 +157,51 @@ void WriteColoredLas(const std::string& path, const ColoredCloud& cloud) {
     p.Put<uint32_t>(cloud.source_index[i]);
     p.Put<int32_t>(cloud.image_id[i]);
     p.Put<float>(cloud.score[i]);
-    if (block.size() >= 65536 * (kFormat7Size + kExtraBytes) || i + 1 == n) {
+    if (block.size() >= 65536 * (kFormat7Size + kExtraBytes)) {
       out.write(block.data(), static_cast<std::streamsize>(block.size()));
       block.clear();
     }
   }
-  file.Commit();
+  impl_->written += n;
+}
+
+void ColoredLasWriter::Commit() {
+  LIMNER_CHECK(impl_->written == impl_->expected, path_ << ": " << impl_->written
+                                                        << " points written, " << impl_->expected
+                                                        << " announced");
+  std::vector<char>& block = impl_->block;
+  impl_->file.stream().write(block.data(), static_cast<std::streamsize>(block.size()));
+  block.clear();
+  impl_->file.Commit();
+}
+
+void WriteColoredLas(const std::string& path, const ColoredCloud& cloud) {
+  const size_t n = cloud.size();
+  Eigen::Vector3d lo = Eigen::Vector3d::Zero(), hi = Eigen::Vector3d::Zero();
+  if (n > 0) {
+    lo = hi = cloud.positions[0];
+    for (const Eigen::Vector3d& p : cloud.positions) lo = lo.cwiseMin(p), hi = hi.cwiseMax(p);
+  }
+  ColoredLasWriter writer(path, n, lo, hi);
+  writer.Append(cloud);
+  writer.Commit();
+}
+
+void ConvertColoredPlyToLas(const std::string& ply_path, const std::string& las_path) {
+  // Two passes: the LAS header needs the bounds before the first point.
+  Eigen::Vector3d lo = Eigen::Vector3d::Zero(), hi = Eigen::Vector3d::Zero();
+  bool first = true;
+  const uint64_t n =
+      ReadColoredPlyChunks(ply_path, size_t{1} << 20, [&](const ColoredCloud& chunk) {
+        for (const Eigen::Vector3d& p : chunk.positions) {
+          if (first) lo = hi = p, first = false;
+          lo = lo.cwiseMin(p), hi = hi.cwiseMax(p);
+        }
+      });
+  ColoredLasWriter writer(las_path, n, lo, hi);
+  ReadColoredPlyChunks(ply_path, size_t{1} << 20,
+                       [&](const ColoredCloud& chunk) { writer.Append(chunk); });
+  writer.Commit();
 }
 
 }  // namespace limner

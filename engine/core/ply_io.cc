@@ -14,6 +14,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <functional>
 #include <initializer_list>
 #include <limits>
 #include <string_view>
@@ -850,7 +851,9 @@ std::unique_ptr<PointReader> OpenPlyReader(const std::string& path) {
   return std::make_unique<PlyPointReader>(path);
 }
 
-ColoredCloud ReadColoredPly(const std::string& path) {
+uint64_t ReadColoredPlyChunks(const std::string& path, size_t chunk_points,
+                              const std::function<void(const ColoredCloud&)>& consume) {
+  LIMNER_CHECK(chunk_points > 0, "ReadColoredPlyChunks: chunk_points must be > 0");
   PlyVertexStream s(path);
   const Field xyz[3] = {RequireCoordinate(s, "x"), RequireCoordinate(s, "y"),
                         RequireCoordinate(s, "z")};
@@ -868,13 +871,7 @@ ColoredCloud ReadColoredPly(const std::string& path) {
   const Field image_id = MakeField(s, s.Find({"image_id"}));
   const Field score = MakeField(s, s.Find({"score"}));
 
-  const uint64_t n = s.vertex().count;
   ColoredCloud cloud;
-  cloud.positions.resize(n);
-  cloud.rgb.resize(n);
-  cloud.source_index.resize(n);
-  cloud.image_id.resize(n);
-  cloud.score.resize(n);
 
   const size_t np = s.vertex().properties.size();
   const size_t stride = s.vertex().stride;
@@ -888,9 +885,14 @@ ColoredCloud ReadColoredPly(const std::string& path) {
   for (;;) {
     const uint8_t* data = nullptr;
     const double* values = nullptr;
-    const size_t k = s.binary() ? s.NextBinaryBlock(size_t{1} << 20, &data)
-                                : s.NextAsciiBlock(size_t{1} << 20, &values);
+    const size_t k = s.binary() ? s.NextBinaryBlock(chunk_points, &data)
+                                : s.NextAsciiBlock(chunk_points, &values);
     if (k == 0) break;
+    cloud.positions.resize(k);
+    cloud.rgb.resize(k);
+    cloud.source_index.resize(k);
+    cloud.image_id.resize(k);
+    cloud.score.resize(k);
     for (size_t i = 0; i < k; ++i, ++at) {
       const uint8_t* rec = data ? data + i * stride : nullptr;
       const double* row = values ? values + i * np : nullptr;
@@ -901,17 +903,33 @@ ColoredCloud ReadColoredPly(const std::string& path) {
         }
         ThrowNonFiniteAscii(s, at, s.line_of_row(i), p);
       }
-      cloud.positions[at] = p;
-      for (int c = 0; c < 3; ++c) cloud.rgb[at][c] = ClampToByte(get(rec, row, rgb[c]));
-      cloud.source_index[at] = source_index.present()
-                                   ? static_cast<uint32_t>(get(rec, row, source_index))
-                                   : static_cast<uint32_t>(at);
-      cloud.image_id[at] =
+      cloud.positions[i] = p;
+      for (int c = 0; c < 3; ++c) cloud.rgb[i][c] = ClampToByte(get(rec, row, rgb[c]));
+      cloud.source_index[i] = source_index.present()
+                                  ? static_cast<uint32_t>(get(rec, row, source_index))
+                                  : static_cast<uint32_t>(at);
+      cloud.image_id[i] =
           image_id.present() ? static_cast<int32_t>(get(rec, row, image_id)) : int32_t{-1};
-      cloud.score[at] = score.present() ? static_cast<float>(get(rec, row, score)) : 0.0f;
+      cloud.score[i] = score.present() ? static_cast<float>(get(rec, row, score)) : 0.0f;
     }
+    consume(cloud);
   }
-  return cloud;
+  return at;
+}
+
+uint64_t PlyVertexCount(const std::string& path) { return PlyVertexStream(path).vertex().count; }
+
+ColoredCloud ReadColoredPly(const std::string& path) {
+  ColoredCloud all;
+  ReadColoredPlyChunks(path, size_t{1} << 20, [&](const ColoredCloud& chunk) {
+    all.positions.insert(all.positions.end(), chunk.positions.begin(), chunk.positions.end());
+    all.rgb.insert(all.rgb.end(), chunk.rgb.begin(), chunk.rgb.end());
+    all.source_index.insert(all.source_index.end(), chunk.source_index.begin(),
+                            chunk.source_index.end());
+    all.image_id.insert(all.image_id.end(), chunk.image_id.begin(), chunk.image_id.end());
+    all.score.insert(all.score.end(), chunk.score.begin(), chunk.score.end());
+  });
+  return all;
 }
 
 std::vector<double> ReadPlyProperty(const std::string& path, const std::string& name) {

@@ -3,6 +3,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <string>
 #include <vector>
@@ -27,6 +28,12 @@ std::unique_ptr<PointReader> OpenPlyReader(const std::string& path);
 // source_index means row order, missing image_id means -1, missing score 0).
 // Colors of a type other than uchar are clamped to 0..255.
 ColoredCloud ReadColoredPly(const std::string& path);
+// The vertex count from the header alone.
+uint64_t PlyVertexCount(const std::string& path);
+// The same, a chunk of at most chunk_points rows at a time (exports of maps
+// larger than memory); returns the number of rows.
+uint64_t ReadColoredPlyChunks(const std::string& path, size_t chunk_points,
+                              const std::function<void(const ColoredCloud&)>& consume);
 
 // One property of the `vertex` element as doubles, in row order (e.g. extra
 // columns of a ground-truth PLY). Throws naming the file when it is missing.

@@ -6,6 +6,7 @@
 #include <chrono>
 #include <csignal>
 #include <cstdio>
+#include <filesystem>
 #include <iostream>
 #include <mutex>
 #include <random>
@@ -32,7 +33,21 @@ struct Flags {
   uint64_t max_map_mb = 8192;
   uint64_t max_image_mb = 256;
   bool print_routes = false;
+  std::string web_dir;  // "" = DefaultWebDir()
 };
+
+// The viewer as web/ builds it (web/dist) beside a build tree inside the
+// source tree (build*/bin/limnerd), or installed under share/limner/web.
+std::string DefaultWebDir() {
+  std::error_code ec;
+  const std::filesystem::path exe = std::filesystem::read_symlink("/proc/self/exe", ec);
+  if (ec) return "";
+  const std::filesystem::path bin = exe.parent_path();
+  for (const auto& candidate : {bin / "../../web/dist", bin / "../share/limner/web"})
+    if (std::filesystem::is_regular_file(candidate / "index.html", ec))
+      return std::filesystem::weakly_canonical(candidate, ec).string();
+  return "";
+}
 
 double NowSeconds() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
@@ -85,6 +100,7 @@ void AddAllRoutes(Router& router, DaemonContext& context) {
   AddUploadRoutes(router, context);
   AddResultRoutes(router, context);
   AddSystemRoutes(router, context);
+  AddTileRoutes(router, context);
 }
 
 int Run(const Flags& flags) {
@@ -117,6 +133,7 @@ int Run(const Flags& flags) {
   context.max_image_bytes = flags.max_image_mb << 20;
   context.max_text_bytes = 4 << 20;
   context.max_json_bytes = 1 << 20;
+  context.web_dir = flags.web_dir.empty() ? DefaultWebDir() : flags.web_dir;
   AddAllRoutes(router, context);
 
   const int http_threads = flags.http_threads;
@@ -130,6 +147,12 @@ int Run(const Flags& flags) {
     int yes = 1;
     setsockopt(sock, SOL_SOCKET, SO_REUSEADDR, &yes, sizeof(yes));
   });
+  // Viewers fetch many small tiles over a few keep-alive connections:
+  // without TCP_NODELAY, httplib's separate header and body writes meet the
+  // peer's delayed ACK (40 ms a response), and httplib's default closes a
+  // connection after 5 requests.
+  server.set_tcp_nodelay(true);
+  server.set_keep_alive_max_count(1000);
   server.set_read_timeout(60, 0);
   server.set_write_timeout(60, 0);
   server.set_default_headers({
@@ -214,7 +237,8 @@ int Run(const Flags& flags) {
   signal_thread.detach();
   LogLine(Timestamp() + " limnerd listening on " + host + ":" + std::to_string(port) +
           " data=" + flags.data + " threads=" + std::to_string(flags.threads) +
-          (token.empty() ? "" : " auth=bearer"));
+          (token.empty() ? "" : " auth=bearer") +
+          (context.web_dir.empty() ? " web=none" : " web=" + context.web_dir));
   server.listen_after_bind();
   store.StopWorkers();
   LogLine(Timestamp() + " limnerd stopped");
@@ -246,6 +270,8 @@ int main(int argc, char** argv) {
       ->check(CLI::PositiveNumber);
   app.add_option("--max-map-mb", flags.max_map_mb, "largest map upload (MiB)");
   app.add_option("--max-image-mb", flags.max_image_mb, "largest image upload (MiB)");
+  app.add_option("--web-dir", flags.web_dir,
+                 "the built web viewer (default: web/dist of the source tree beside the binary)");
   app.add_flag("--print-routes", flags.print_routes, "print the route table and exit");
   try {
     app.parse(argc, argv);

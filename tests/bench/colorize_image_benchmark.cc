@@ -94,7 +94,13 @@ void BM_ColorizeImage1M(benchmark::State& state) {
   state.counters["candidates"] = static_cast<double>(stats.candidates);
   state.counters["occluded"] = static_cast<double>(stats.occluded);
 }
-BENCHMARK(BM_ColorizeImage1M)->Unit(benchmark::kMillisecond)->MinTime(2.0);
+// The minimum over repetitions is the least noisy figure on a shared machine.
+double Min(const std::vector<double>& v) { return *std::min_element(v.begin(), v.end()); }
+
+BENCHMARK(BM_ColorizeImage1M)
+    ->Unit(benchmark::kMillisecond)
+    ->MinTime(2.0)
+    ->ComputeStatistics("min", Min);
 
 // The projection stage alone, to see where the time goes.
 void BM_ProjectScene1M(benchmark::State& state) {
@@ -105,7 +111,10 @@ void BM_ProjectScene1M(benchmark::State& state) {
     benchmark::DoNotOptimize(pts.u.data());
   }
 }
-BENCHMARK(BM_ProjectScene1M)->Unit(benchmark::kMillisecond)->MinTime(1.0);
+BENCHMARK(BM_ProjectScene1M)
+    ->Unit(benchmark::kMillisecond)
+    ->MinTime(1.0)
+    ->ComputeStatistics("min", Min);
 
 }  // namespace
 }  // namespace limner

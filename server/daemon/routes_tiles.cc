@@ -1,0 +1,301 @@
+// Tiles for viewers: the LOD hierarchy and binary nodes of a session's tile
+// store (storage/tile_server.h has the node format), and crops of source
+// images around one pixel for the provenance panel.
+// clang-format off
+// Eigen (via the storage headers) before httplib: httplib pulls in
+// <resolv.h>, whose `_res` macro breaks Eigen's product kernels.
+#include "storage/tile_server.h"
+#include "storage/tile_store.h"
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+// clang-format on
+
+#include <httplib.h>
+
+#include <cerrno>
+#include <chrono>
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <functional>
+#include <map>
+#include <memory>
+#include <mutex>
+
+#include "server/daemon/api_error.h"
+#include "server/daemon/compressed.h"
+#include "server/daemon/routes.h"
+
+namespace limner::daemon {
+namespace {
+
+// One TileServer per session, reopened when the store is re-ingested (its
+// identity changes) and dropped past a few sessions (each maps a file).
+// A request for a session already open costs one stat (the identity): the
+// catalog (SQLite, behind the store's mutex) is asked only on a change, and
+// a deleted session's store is gone, so it falls through to the catalog's
+// 404.
+class TileServers {
+ public:
+  std::shared_ptr<storage::TileServer> Get(storage::SessionStore& sessions,
+                                           const std::string& sid) {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      const auto it = servers_.find(sid);
+      if (it != servers_.end() && it->second.server &&
+          storage::TileServer::StoreIdentity(it->second.dir) == it->second.server->identity()) {
+        it->second.used = ++clock_;
+        return it->second.server;
+      }
+    }
+    const std::string dir = sessions.TileStoreDir(sid);  // NotFound for unknown sessions
+    const storage::StoreStatus status = storage::InspectStore(dir);
+    if (!status.complete) throw ApiError(404, "no_tile_store", "session has no tile store yet");
+    const std::string identity = storage::TileServer::StoreIdentity(dir);
+    if (identity.empty())
+      throw ApiError(404, "no_lod", "the session's tile store has no LOD hierarchy");
+    std::lock_guard<std::mutex> lock(mutex_);
+    Slot& slot = servers_[sid];
+    slot.used = ++clock_;
+    slot.dir = dir;
+    if (!slot.server || slot.server->identity() != identity) {
+      storage::TileServerOptions options;
+      options.compress = Gzip;
+      slot.server = std::make_shared<storage::TileServer>(dir, options);
+    }
+    auto server = slot.server;
+    while (servers_.size() > kMaxSessions) {
+      auto oldest = servers_.begin();
+      for (auto it = servers_.begin(); it != servers_.end(); ++it)
+        if (it->second.used < oldest->second.used) oldest = it;
+      servers_.erase(oldest);
+    }
+    return server;
+  }
+
+ private:
+  static constexpr size_t kMaxSessions = 4;  // each holds up to ~130 MiB of caches
+  struct Slot {
+    std::string dir;
+    std::shared_ptr<storage::TileServer> server;
+    uint64_t used = 0;
+  };
+  std::mutex mutex_;
+  std::map<std::string, Slot> servers_;
+  uint64_t clock_ = 0;
+};
+
+// Compressed hierarchies by ETag: viewers poll it while a session processes.
+class PayloadCache {
+ public:
+  std::shared_ptr<const Payload> Get(const std::string& etag, const std::string& body) {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      for (const auto& [k, p] : entries_)
+        if (k == etag) return p;
+    }
+    auto payload = MakePayload(body);  // outside the lock: gzip of a large JSON
+    std::lock_guard<std::mutex> lock(mutex_);
+    entries_.insert(entries_.begin(), {etag, payload});
+    if (entries_.size() > 8) entries_.pop_back();
+    return payload;
+  }
+
+ private:
+  std::mutex mutex_;
+  std::vector<std::pair<std::string, std::shared_ptr<const Payload>>> entries_;
+};
+
+bool MatchesEtag(const httplib::Request& req, const std::string& etag) {
+  const std::string inm = req.get_header_value("If-None-Match");
+  return !inm.empty() && (inm == "*" || inm.find(etag) != std::string::npos);
+}
+
+bool AcceptsGzip(const httplib::Request& req) {
+  return req.get_header_value("Accept-Encoding").find("gzip") != std::string::npos;
+}
+
+// Serves a shared buffer without copying it; httplib answers Range requests
+// on a sized provider itself (206 only while res.status is still unset).
+void SendShared(httplib::Response& res, std::shared_ptr<const storage::EncodedNode> node,
+                bool gzip) {
+  res.set_header("Accept-Ranges", "bytes");
+  res.set_content_provider(gzip ? node->gzip.size() : node->body.size(), "application/octet-stream",
+                           [node, gzip](size_t offset, size_t length, httplib::DataSink& sink) {
+                             try {  // an exception in a provider would end the process
+                               const std::string& bytes = gzip ? node->gzip : node->body;
+                               return sink.write(bytes.data() + offset, length);
+                             } catch (...) {
+                               return false;
+                             }
+                           });
+}
+
+double NumberParam(const httplib::Request& req, const char* name, double fallback, double lo,
+                   double hi) {
+  const std::string text = Param(req, name);
+  if (text.empty()) {
+    if (std::isnan(fallback))
+      throw ApiError(400, "bad_param", std::string("query parameter '") + name + "' is required");
+    return fallback;
+  }
+  char* end = nullptr;
+  errno = 0;
+  const double v = std::strtod(text.c_str(), &end);
+  if (end != text.c_str() + text.size() || errno == ERANGE || !std::isfinite(v) || v < lo || v > hi)
+    throw ApiError(400, "bad_param",
+                   std::string("query parameter '") + name + "' must be a number in [" +
+                       std::to_string(lo) + ", " + std::to_string(hi) + "], got '" + text + "'");
+  return v;
+}
+
+// The last few decoded images: a provenance panel asks for several crops of
+// the same image in a row.
+class ImageCache {
+ public:
+  cv::Mat Get(const std::string& path) {
+    std::error_code ec;
+    const auto mtime = std::filesystem::last_write_time(path, ec);
+    if (ec) throw ApiError(404, "not_found", "the image file is missing");
+    const std::string key = path + "@" + std::to_string(mtime.time_since_epoch().count());
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      for (const auto& [k, m] : entries_)
+        if (k == key) return m;
+    }
+    cv::Mat image = cv::imread(path, cv::IMREAD_COLOR);
+    if (image.empty()) throw ApiError(400, "bad_image", "the image cannot be decoded");
+    std::lock_guard<std::mutex> lock(mutex_);
+    entries_.insert(entries_.begin(), {key, image});
+    if (entries_.size() > 4) entries_.pop_back();
+    return image;
+  }
+
+ private:
+  std::mutex mutex_;
+  std::vector<std::pair<std::string, cv::Mat>> entries_;
+};
+
+// size x size source pixels around (u, v) (outside the image: gray), each
+// drawn as zoom x zoom screen pixels, the pixel ringed and cross-haired.
+cv::Mat Crop(const cv::Mat& image, double u, double v, int size, int zoom) {
+  const int x0 = static_cast<int>(std::floor(u)) - size / 2;
+  const int y0 = static_cast<int>(std::floor(v)) - size / 2;
+  cv::Mat crop(size, size, image.type(), cv::Scalar(96, 96, 96));
+  const cv::Rect want(x0, y0, size, size);
+  const cv::Rect have = want & cv::Rect(0, 0, image.cols, image.rows);
+  if (have.area() > 0) image(have).copyTo(crop(have - want.tl()));
+  cv::Mat out;
+  cv::resize(crop, out, cv::Size(size * zoom, size * zoom), 0, 0, cv::INTER_NEAREST);
+  // Pixel (i, j) covers [i, i + 1) in image coordinates (OpenCV centres
+  // pixels on integers, hence + 0.5).
+  const cv::Point2d c((u - x0 + 0.5) * zoom, (v - y0 + 0.5) * zoom);
+  const int r = std::max(6, zoom * 2);
+  const int shift = 4;  // sub-pixel drawing: coordinates * 16
+  auto P = [&](double x, double y) { return cv::Point(int(x * 16), int(y * 16)); };
+  for (const auto& [color, thick] :
+       {std::pair{cv::Scalar(255, 255, 255), 3}, std::pair{cv::Scalar(0, 0, 255), 1}}) {
+    cv::circle(out, P(c.x, c.y), r * 16, color, thick, cv::LINE_AA, shift);
+    cv::line(out, P(c.x - 3 * r, c.y), P(c.x - r, c.y), color, thick, cv::LINE_AA, shift);
+    cv::line(out, P(c.x + r, c.y), P(c.x + 3 * r, c.y), color, thick, cv::LINE_AA, shift);
+    cv::line(out, P(c.x, c.y - 3 * r), P(c.x, c.y - r), color, thick, cv::LINE_AA, shift);
+    cv::line(out, P(c.x, c.y + r), P(c.x, c.y + 3 * r), color, thick, cv::LINE_AA, shift);
+  }
+  return out;
+}
+
+}  // namespace
+
+void AddTileRoutes(Router& router, DaemonContext& ctx) {
+  auto servers = std::make_shared<TileServers>();
+  auto images = std::make_shared<ImageCache>();
+
+  auto hierarchies = std::make_shared<PayloadCache>();
+  router.Add("GET", "/api/v1/sessions/{sid}/tiles/hierarchy.json",
+             [&ctx, servers, hierarchies](const httplib::Request& req, httplib::Response& res,
+                                          const httplib::ContentReader*) {
+               auto server = servers->Get(*ctx.store, req.matches[1]);
+               const std::string json = server->HierarchyJson();
+               char etag[32];
+               std::snprintf(etag, sizeof(etag), "\"h%016zx\"", std::hash<std::string>{}(json));
+               res.set_header("ETag", etag);
+               res.set_header("Cache-Control", "no-cache");
+               if (MatchesEtag(req, etag)) {
+                 res.status = 304;
+                 return;
+               }
+               SendPayload(req, res, hierarchies->Get(etag, json), "application/json");
+             });
+
+  router.Add("GET", "/api/v1/sessions/{sid}/tiles/nodes/{key}.bin",
+             [&ctx, servers](const httplib::Request& req, httplib::Response& res,
+                             const httplib::ContentReader*) {
+               const std::string key = req.matches[2];
+               if (key.size() > 64 || key.find_first_not_of("0123456789-") != std::string::npos)
+                 throw ApiError(400, "bad_param", "node key '" + key + "' must look like D-X-Y-Z");
+               MergeMode mode = MergeMode::kReliability;
+               const std::string mode_text = Param(req, "mode");
+               if (!mode_text.empty()) {
+                 try {
+                   mode = ParseMergeMode(mode_text);
+                 } catch (const std::exception&) {
+                   throw ApiError(400, "bad_param",
+                                  "query parameter 'mode' must be reliability, first or mean");
+                 }
+               }
+               auto server = servers->Get(*ctx.store, req.matches[1]);
+               const std::string version = server->NodeVersion(key);
+               if (version.empty())
+                 throw ApiError(404, "not_found", "no LOD node '" + key + "' in this session");
+               const std::string etag = storage::TileServer::Etag(version, mode);
+               // A URL naming the current version (?v=, from hierarchy.json) never
+               // changes content; without it the client revalidates every time.
+               const bool pinned = Param(req, "v") == version;
+               res.set_header("ETag", etag);
+               res.set_header("Cache-Control",
+                              pinned ? "public, max-age=31536000, immutable" : "no-cache");
+               res.set_header("Vary", "Accept-Encoding");
+               if (MatchesEtag(req, etag)) {
+                 res.status = 304;
+                 return;
+               }
+               const auto node = server->Node(key, mode);
+               // Ranges address the identity bytes: a client resuming a node with
+               // Range gets the same offsets whatever its Accept-Encoding.
+               const bool gzip =
+                   !node->gzip.empty() && AcceptsGzip(req) && !req.has_header("Range");
+               if (gzip) res.set_header("Content-Encoding", "gzip");
+               res.set_header("X-Node-Points", std::to_string(node->points));
+               SendShared(res, node, gzip);
+             });
+
+  router.Add("GET", "/api/v1/sessions/{sid}/images/{name}/crop",
+             [&ctx, images](const httplib::Request& req, httplib::Response& res,
+                            const httplib::ContentReader*) {
+               const std::string name = req.matches[2];
+               if (!storage::SessionStore::ValidFileName(name))
+                 throw ApiError(400, "bad_name",
+                                "image name '" + name + "' must be a plain file name");
+               const double u = NumberParam(req, "u", NAN, -1e6, 1e6);
+               const double v = NumberParam(req, "v", NAN, -1e6, 1e6);
+               const int size = static_cast<int>(NumberParam(req, "size", 64, 8, 512));
+               const int zoom = static_cast<int>(NumberParam(req, "zoom", 4, 1, 16));
+               std::string format = Param(req, "format");
+               if (format.empty()) format = "png";
+               if (format != "png" && format != "jpeg")
+                 throw ApiError(400, "bad_param", "query parameter 'format' must be png or jpeg");
+               const cv::Mat image = images->Get(ctx.store->ImageFilePath(req.matches[1], name));
+               if (u < -size || v < -size || u > image.cols + size || v > image.rows + size)
+                 throw ApiError(400, "bad_param", "pixel (u, v) lies outside the image");
+               std::vector<uchar> bytes;
+               cv::imencode(format == "png" ? ".png" : ".jpg", Crop(image, u, v, size, zoom), bytes,
+                            format == "png" ? std::vector<int>{cv::IMWRITE_PNG_COMPRESSION, 3}
+                                            : std::vector<int>{cv::IMWRITE_JPEG_QUALITY, 90});
+               res.set_header("Cache-Control", "private, max-age=300");
+               res.status = 200;
+               res.set_content(std::string(bytes.begin(), bytes.end()),
+                               format == "png" ? "image/png" : "image/jpeg");
+             });
+}
+
+}  // namespace limner::daemon

@@ -1,0 +1,473 @@
+#include "storage/tile_server.h"
+
+#include <sys/stat.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstring>
+#include <fstream>
+#include <iterator>
+#include <nlohmann/json.hpp>
+#include <type_traits>
+#include <utility>
+
+#include "engine/core/check.h"
+#include "storage/candidate_store.h"
+#include "storage/errors.h"
+#include "storage/lod.h"
+#include "storage/tile_cache.h"
+#include "storage/tile_store.h"
+
+namespace limner::storage {
+namespace {
+
+constexpr uint32_t kHeaderBytes = 64;
+
+// Nodes and tiles as one integer: depth and three 19-bit cell coordinates
+// (enough for 2^19 nodes per axis: a 16 m tile grid 8,000 km wide).
+uint64_t PackNode(int depth, int64_t x, int64_t y, int64_t z) {
+  return (uint64_t(depth) << 57) | (uint64_t(x) << 38) | (uint64_t(y) << 19) | uint64_t(z);
+}
+
+uint64_t Mix(uint64_t h, uint64_t v) {  // splitmix-style combine
+  h ^= v + 0x9e3779b97f4a7c15ull + (h << 6) + (h >> 2);
+  h ^= h >> 31;
+  h *= 0xbf58476d1ce4e5b9ull;
+  h ^= h >> 27;
+  return h;
+}
+
+std::string Hex(uint64_t v) {
+  char buf[17];
+  std::snprintf(buf, sizeof(buf), "%016llx", static_cast<unsigned long long>(v));
+  return buf;
+}
+
+int64_t MtimeNs(const struct stat& st) {
+  return int64_t(st.st_mtim.tv_sec) * 1000000000 + st.st_mtim.tv_nsec;
+}
+
+// 0 when the path does not exist.
+uint64_t FileVersion(const std::string& path) {
+  struct stat st;
+  if (::stat(path.c_str(), &st) != 0) return 0;
+  return Mix(Mix(Mix(uint64_t(MtimeNs(st)), uint64_t(st.st_size)), uint64_t(st.st_ino)), 1);
+}
+
+// Hash of a small file's content, 0 when it does not exist: merges rewrite
+// colors/state.bin with the same gains, which must not look like a change.
+uint64_t ContentVersion(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return 0;
+  const std::string s((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  return Mix(Checksum64(s.data(), s.size()), s.size() + 1);
+}
+
+int64_t DirMtimeNs(const std::string& path) {
+  struct stat st;
+  return ::stat(path.c_str(), &st) == 0 ? MtimeNs(st) : 0;
+}
+
+int64_t WallNs() {
+  return std::chrono::duration_cast<std::chrono::nanoseconds>(
+             std::chrono::system_clock::now().time_since_epoch())
+      .count();
+}
+
+// CandidateStore::ReadMerged(tile, mode) is being added next to
+// ReadMerged(tile) (the stored mode only); use it as soon as it exists.
+template <typename S, typename = void>
+struct HasModeRead : std::false_type {};
+template <typename S>
+struct HasModeRead<
+    S, std::void_t<decltype(std::declval<const S&>().ReadMerged(uint32_t{}, MergeMode{}))>>
+    : std::true_type {};
+
+template <typename S>
+MergedTileColors ReadMergedIn(const S& store, uint32_t tile, MergeMode mode) {
+  if constexpr (HasModeRead<S>::value) {
+    return store.ReadMerged(tile, mode);
+  } else {
+    (void)mode;
+    return store.ReadMerged(tile);
+  }
+}
+
+size_t Pad4(size_t n) { return (n + 3) & ~size_t{3}; }
+
+void AppendBox(nlohmann::json* out, const Eigen::AlignedBox3d& b) {
+  *out = {b.min().x(), b.min().y(), b.min().z(), b.max().x(), b.max().y(), b.max().z()};
+}
+
+}  // namespace
+
+struct TileServer::Versions {
+  std::unordered_map<uint32_t, uint64_t> tile;  // tile id -> colors version
+  std::unordered_map<uint64_t, uint64_t> node;  // nodes at depth <= tile depth
+  uint64_t state = 0;  // colors/state.bin: the gains and mode of the stored merge
+  size_t colored_tiles = 0;
+  mutable std::string hierarchy;  // JSON, filled on first request
+  mutable std::mutex hierarchy_mutex;
+};
+
+struct TileServer::TileColors {
+  uint64_t version = 0;
+  std::vector<uint8_t> rgb;  // 3 per point; empty = tile not colored
+  std::vector<uint16_t> image;
+  std::vector<uint8_t> score;
+  size_t bytes() const { return rgb.size() + image.size() * 2 + score.size() + 64; }
+};
+
+struct TileServer::CacheEntry {
+  std::shared_ptr<const EncodedNode> node;
+  uint64_t used = 0;
+};
+
+// Geometry that never changes for one ingest: which tile each node lies in
+// and tight bounds (node cube clipped to the union of its tiles' points).
+struct TileServer::TileGeometry {
+  std::unordered_map<uint64_t, uint32_t> tile_of_node;  // at the tile depth
+  std::unordered_map<uint64_t, Eigen::AlignedBox3d> coarse_bounds;
+};
+
+std::string TileServer::StoreIdentity(const std::string& dir) {
+  const uint64_t v = FileVersion(dir + "/lod/refs.bin");
+  return v ? Hex(v) : "";
+}
+
+TileServer::TileServer(const std::string& dir, TileServerOptions options)
+    : dir_(dir), options_(std::move(options)) {
+  identity_ = StoreIdentity(dir);
+  store_ = std::make_unique<TileStore>(dir);
+  lod_ = std::make_unique<LodHierarchy>(dir);
+  tiles_ = std::make_unique<TileCache>(*store_, options_.tile_cache_bytes / 2);
+  candidates_ = std::make_unique<CandidateStore>(*store_, tiles_.get());
+  LIMNER_CHECK(!identity_.empty(), dir << ": no LOD references");
+
+  // Tile grid cell of every tile, and coarse bounds from the tiles' bounds.
+  const LodGeometry& g = lod_->geometry();
+  geo_ = std::make_unique<TileGeometry>();
+  TileGeometry* geo = geo_.get();
+  const double ts = g.NodeSize(g.tile_depth);
+  for (const TileInfo& t : store_->tiles()) {
+    const Eigen::Vector3d c = (t.origin - g.cube_origin) / ts;
+    const int64_t tx = std::llround(c.x()), ty = std::llround(c.y()), tz = std::llround(c.z());
+    geo->tile_of_node[PackNode(g.tile_depth, tx, ty, tz)] = t.id;
+    for (int d = 0; d <= g.tile_depth; ++d) {
+      const int s = g.tile_depth - d;
+      geo->coarse_bounds[PackNode(d, tx >> s, ty >> s, tz >> s)].extend(t.bounds);
+    }
+  }
+
+  // Gray for uncolored points: the 1st-99th intensity percentiles of a
+  // sample of tiles, so one bright reflector does not darken the map.
+  if (store_->has_intensity() && !store_->tiles().empty()) {
+    std::vector<float> sample;
+    const auto& all = store_->tiles();
+    const size_t step = std::max<size_t>(1, all.size() / 16);
+    for (size_t i = 0; i < all.size(); i += step) {
+      const auto tile = tiles_->Get(all[i].id);
+      const size_t k = std::max<size_t>(1, tile->intensity.size() / 4000);
+      for (size_t j = 0; j < tile->intensity.size(); j += k) sample.push_back(tile->intensity[j]);
+    }
+    if (!sample.empty()) {
+      std::sort(sample.begin(), sample.end());
+      gray_lo_ = sample[sample.size() / 100];
+      gray_hi_ = sample[sample.size() * 99 / 100];
+      if (!(gray_hi_ > gray_lo_)) gray_hi_ = gray_lo_ + 1;
+    }
+  }
+}
+
+TileServer::~TileServer() = default;
+
+std::shared_ptr<const TileServer::Versions> TileServer::CurrentVersions() {
+  // A directory's mtime changes whenever a file is renamed into it, which is
+  // how every colors file and candidate block is written: two stats tell
+  // whether any tile may have changed. Timestamps are coarse (a few ms), so
+  // a snapshot taken within 2 s of the last change is rechecked (at most
+  // every 250 ms) instead of trusted.
+  const int64_t colors_ns = DirMtimeNs(dir_ + "/colors");
+  const int64_t cand_ns = DirMtimeNs(dir_ + "/candidates");
+  std::unique_lock<std::mutex> lock(versions_mutex_, std::defer_lock);
+  if (versions_) {
+    if (!lock.try_lock()) return versions_;  // another thread is rescanning
+  } else {
+    lock.lock();
+  }
+  const int64_t now = WallNs();
+  const bool same = colors_ns == gate_colors_ns_ && cand_ns == gate_candidates_ns_;
+  if (versions_ && same && gate_stable_) return versions_;
+  if (versions_ && now - last_scan_ns_ < 250000000 && same) return versions_;
+
+  auto v = std::make_shared<Versions>();
+  const LodGeometry& g = lod_->geometry();
+  const TileGeometry* geo = geo_.get();
+  v->state = ContentVersion(dir_ + "/colors/state.bin");
+  for (const auto& [packed, tile] : geo->tile_of_node) {
+    const uint64_t cv = FileVersion(dir_ + "/colors/" + std::to_string(tile) + ".bin");
+    const uint64_t bv = FileVersion(dir_ + "/candidates/" + std::to_string(tile));
+    if (cv) ++v->colored_tiles;
+    const uint64_t tv = (cv | bv) ? Mix(cv, bv) : 0;  // 0: nothing colored the tile yet
+    v->tile[tile] = tv;
+    const int64_t tx = (packed >> 38) & 0x7ffff, ty = (packed >> 19) & 0x7ffff,
+                  tz = packed & 0x7ffff;
+    for (int d = 0; d <= g.tile_depth; ++d) {
+      const int s = g.tile_depth - d;
+      // XOR of per-tile hashes: order independent, so one pass suffices.
+      v->node[PackNode(d, tx >> s, ty >> s, tz >> s)] ^= Mix(tile, tv);
+    }
+  }
+  versions_ = v;
+  gate_colors_ns_ = colors_ns;
+  gate_candidates_ns_ = cand_ns;
+  gate_stable_ = now - std::max(colors_ns, cand_ns) > 2000000000;
+  last_scan_ns_ = now;
+  return versions_;
+}
+
+std::string TileServer::VersionOf(const LodNode& n, const Versions& v) const {
+  const LodGeometry& g = lod_->geometry();
+  uint64_t nv = 0;
+  if (n.depth <= g.tile_depth) {
+    const auto it = v.node.find(PackNode(n.depth, n.x, n.y, n.z));
+    if (it != v.node.end()) nv = it->second;
+  } else {
+    const int s = n.depth - g.tile_depth;
+    const auto it = geo_->tile_of_node.find(PackNode(g.tile_depth, n.x >> s, n.y >> s, n.z >> s));
+    if (it != geo_->tile_of_node.end()) nv = Mix(it->second, v.tile.at(it->second));
+  }
+  uint64_t h = Mix(std::stoull(identity_, nullptr, 16), nv);
+  h = Mix(h, v.state);  // other modes re-merge with the recorded gains
+  h = Mix(h, kNodeFormatVersion);
+  return Hex(h);
+}
+
+std::string TileServer::Etag(const std::string& version, MergeMode mode) {
+  return "\"" + Hex(Mix(std::stoull(version, nullptr, 16), uint64_t(mode) + 1)) + "\"";
+}
+
+std::string TileServer::HierarchyJson() {
+  const auto v = CurrentVersions();
+  std::lock_guard<std::mutex> lock(v->hierarchy_mutex);
+  if (!v->hierarchy.empty()) return v->hierarchy;
+
+  const LodGeometry& g = lod_->geometry();
+  const TileGeometry* geo = geo_.get();
+  const auto& nodes = lod_->nodes();
+  std::unordered_map<uint64_t, size_t> index;
+  for (size_t i = 0; i < nodes.size(); ++i)
+    index[PackNode(nodes[i].depth, nodes[i].x, nodes[i].y, nodes[i].z)] = i;
+  std::vector<std::vector<size_t>> children(nodes.size());
+  for (size_t i = 0; i < nodes.size(); ++i) {
+    const LodNode& n = nodes[i];
+    if (n.depth == 0) continue;
+    const auto it = index.find(PackNode(n.depth - 1, n.x >> 1, n.y >> 1, n.z >> 1));
+    if (it != index.end()) children[it->second].push_back(i);
+  }
+  nlohmann::json out;
+  out["format"] = kNodeFormatVersion;
+  out["identity"] = identity_;
+  out["geometry"] = {{"cube_origin", {g.cube_origin.x(), g.cube_origin.y(), g.cube_origin.z()}},
+                     {"cube_size", g.cube_size},
+                     {"spacing", g.Spacing(0)},
+                     {"grid", g.grid},
+                     {"tile_depth", g.tile_depth}};
+  out["points"] = store_->point_count();
+  out["tiles"] = store_->tiles().size();
+  out["colored_tiles"] = v->colored_tiles;
+  out["per_mode_colors"] = HasModeRead<CandidateStore>::value;
+  out["modes"] = {"reliability", "first", "mean"};
+  nlohmann::json list = nlohmann::json::array();
+  for (size_t i = 0; i < nodes.size(); ++i) {
+    const LodNode& n = nodes[i];
+    const double size = g.NodeSize(n.depth);
+    const Eigen::Vector3d lo = g.cube_origin + Eigen::Vector3d(n.x, n.y, n.z) * size;
+    Eigen::AlignedBox3d cube(lo, lo + Eigen::Vector3d::Constant(size));
+    Eigen::AlignedBox3d tight = cube;
+    const int s = std::max(0, n.depth - g.tile_depth);
+    const int d = std::min(n.depth, g.tile_depth);
+    const auto it = geo->coarse_bounds.find(PackNode(d, n.x >> s, n.y >> s, n.z >> s));
+    if (it != geo->coarse_bounds.end()) tight = cube.intersection(it->second);
+    if (tight.isEmpty()) tight = cube;
+    nlohmann::json node = {{"key", n.Key()}, {"points", n.num_points}};
+    AppendBox(&node["bounds"], tight);
+    nlohmann::json kids = nlohmann::json::array();
+    for (size_t c : children[i]) kids.push_back(nodes[c].Key());
+    node["children"] = std::move(kids);
+    node["version"] = VersionOf(n, *v);
+    list.push_back(std::move(node));
+  }
+  out["nodes"] = std::move(list);
+  v->hierarchy = out.dump();
+  return v->hierarchy;
+}
+
+std::string TileServer::NodeVersion(const std::string& key) {
+  const LodNode* n = lod_->Find(key);
+  if (!n) return "";
+  return VersionOf(*n, *CurrentVersions());
+}
+
+std::shared_ptr<const TileServer::TileColors> TileServer::Colors(uint32_t tile, MergeMode mode,
+                                                                 uint64_t version) {
+  const uint64_t key = (uint64_t(tile) << 2) | uint64_t(mode);
+  {
+    std::lock_guard<std::mutex> lock(cache_mutex_);
+    const auto it = colors_.find(key);
+    if (it != colors_.end() && it->second->version == version) return it->second;
+  }
+  auto c = std::make_shared<TileColors>();
+  c->version = version;
+  const size_t n = store_->tile(tile).point_count;
+  if (version != 0) {
+    const MergedTileColors m = ReadMergedIn(*candidates_, tile, mode);
+    // A tile nothing has colored yet may answer empty or all -1.
+    bool any = false;
+    for (int32_t id : m.image_id) any |= id >= 0;
+    if (m.size() == n && any) {
+      c->rgb.resize(3 * n);
+      c->image.resize(n);
+      c->score.resize(n);
+      for (size_t i = 0; i < n; ++i) {
+        std::memcpy(&c->rgb[3 * i], &m.rgb[i], 3);
+        const int32_t id = m.image_id[i];
+        c->image[i] = id < 0 ? kNoImage : uint16_t(std::min<int32_t>(id, kNoImage - 1));
+        c->score[i] =
+            id < 0 ? 0 : uint8_t(std::lround(std::clamp(m.score[i], 0.0f, 1.0f) * 255.0f));
+      }
+    }
+  }
+  std::lock_guard<std::mutex> lock(cache_mutex_);
+  // Rarely full (the node LRU absorbs repeats): dropping everything keeps it simple.
+  if (colors_bytes_ + c->bytes() > options_.tile_cache_bytes / 2) {
+    colors_.clear();
+    colors_bytes_ = 0;
+  }
+  auto& slot = colors_[key];
+  if (slot) colors_bytes_ -= slot->bytes();
+  slot = c;
+  colors_bytes_ += c->bytes();
+  return c;
+}
+
+std::shared_ptr<const EncodedNode> TileServer::Encode(const LodNode& n, MergeMode mode,
+                                                      const Versions& v) {
+  static_assert(sizeof(Rgb) == 3, "Rgb is three bytes");
+  const LodGeometry& g = lod_->geometry();
+  const std::vector<PointRef> refs = lod_->ReadNode(n);
+  const size_t count = refs.size();
+  const double size = g.NodeSize(n.depth);
+  const Eigen::Vector3d origin = g.cube_origin + Eigen::Vector3d(n.x, n.y, n.z) * size;
+  const double scale = size / 65535.0;
+
+  const size_t pos_off = kHeaderBytes;
+  const size_t rgb_off = pos_off + Pad4(6 * count);
+  const size_t img_off = rgb_off + Pad4(3 * count);
+  const size_t score_off = img_off + Pad4(2 * count);
+  const size_t index_off = score_off + Pad4(count);
+  const size_t total = index_off + 4 * count;
+  auto out = std::make_shared<EncodedNode>();
+  out->key = n.Key();
+  out->points = uint32_t(count);
+  out->version = VersionOf(n, v);
+  out->etag = Etag(out->version, mode);
+  std::string& b = out->body;
+  b.assign(total, '\0');
+  char* p = b.data();
+  auto* q = reinterpret_cast<uint16_t*>(p + pos_off);
+  auto* rgb = reinterpret_cast<uint8_t*>(p + rgb_off);
+  auto* img = reinterpret_cast<uint16_t*>(p + img_off);
+  auto* score = reinterpret_cast<uint8_t*>(p + score_off);
+  auto* index = reinterpret_cast<uint32_t*>(p + index_off);
+
+  uint32_t colored = 0;
+  const float gray_scale = 255.0f / (gray_hi_ - gray_lo_);
+  uint32_t cur_tile = ~0u;
+  std::shared_ptr<const TileData> tile;
+  std::shared_ptr<const TileColors> colors;
+  for (size_t k = 0; k < count; ++k) {
+    const PointRef& r = refs[k];
+    if (r.tile != cur_tile) {  // references come grouped by tile
+      cur_tile = r.tile;
+      tile = tiles_->Get(r.tile);
+      colors = Colors(r.tile, mode, v.tile.count(r.tile) ? v.tile.at(r.tile) : 0);
+    }
+    LIMNER_CHECK(r.index < tile->size(), "node " << n.Key() << ": reference past tile " << r.tile);
+    const Eigen::Vector3d rel = tile->World(r.index) - origin;
+    for (int a = 0; a < 3; ++a)
+      q[3 * k + a] = uint16_t(std::clamp<long>(std::lround(rel[a] / scale), 0, 65535));
+    index[k] = tile->source_index[r.index];
+    if (!colors->rgb.empty() && colors->image[r.index] != kNoImage) {
+      std::memcpy(rgb + 3 * k, &colors->rgb[3 * r.index], 3);
+      img[k] = colors->image[r.index];
+      score[k] = colors->score[r.index];
+      ++colored;
+    } else {
+      const float in =
+          tile->intensity.empty() ? gray_hi_ * 0.6f + gray_lo_ * 0.4f : tile->intensity[r.index];
+      const uint8_t gray = uint8_t(std::clamp((in - gray_lo_) * gray_scale, 0.0f, 255.0f));
+      rgb[3 * k] = rgb[3 * k + 1] = rgb[3 * k + 2] = gray;
+      img[k] = kNoImage;
+      score[k] = 0;
+    }
+  }
+  const uint32_t header_u32[3] = {uint32_t(count), colored ? 1u : 0u, kHeaderBytes};
+  std::memcpy(p, "LMN1", 4);
+  std::memcpy(p + 4, header_u32, 12);
+  const double o[4] = {origin.x(), origin.y(), origin.z(), scale};
+  std::memcpy(p + 16, o, 32);
+  std::memcpy(p + 48, &colored, 4);
+  if (options_.compress) {
+    std::string z = options_.compress(b);
+    if (!z.empty() && z.size() * 10 <= b.size() * 9) out->gzip = std::move(z);
+  }
+  return out;
+}
+
+std::shared_ptr<const EncodedNode> TileServer::Node(const std::string& key, MergeMode mode) {
+  const LodNode* n = lod_->Find(key);
+  if (!n) throw NotFound("no LOD node '" + key + "' in this session's tile store");
+  const auto v = CurrentVersions();
+  const std::string version = VersionOf(*n, *v);
+  const std::string cache_key = key + "|" + MergeModeName(mode);
+  {
+    std::lock_guard<std::mutex> lock(cache_mutex_);
+    const auto it = cache_.find(cache_key);
+    if (it != cache_.end() && it->second->node->version == version) {
+      it->second->used = ++clock_;
+      ++stats_.hits;
+      return it->second->node;
+    }
+    ++stats_.misses;
+  }
+  // Encoded outside the lock: concurrent misses of one node may both encode.
+  auto node = Encode(*n, mode, *v);
+  std::lock_guard<std::mutex> lock(cache_mutex_);
+  auto& slot = cache_[cache_key];
+  if (slot) cache_bytes_ -= slot->node->bytes();
+  slot = std::make_shared<CacheEntry>();
+  slot->node = node;
+  slot->used = ++clock_;
+  cache_bytes_ += node->bytes();
+  while (cache_bytes_ > options_.node_cache_bytes && cache_.size() > 1) {
+    auto oldest = cache_.begin();  // a linear scan: the cache holds a few hundred nodes
+    for (auto it = cache_.begin(); it != cache_.end(); ++it)
+      if (it->second->used < oldest->second->used) oldest = it;
+    cache_bytes_ -= oldest->second->node->bytes();
+    cache_.erase(oldest);
+    ++stats_.evictions;
+  }
+  return node;
+}
+
+TileServer::Stats TileServer::stats() const {
+  std::lock_guard<std::mutex> lock(cache_mutex_);
+  Stats s = stats_;
+  s.bytes = cache_bytes_;
+  s.entries = cache_.size();
+  return s;
+}
+
+}  // namespace limner::storage

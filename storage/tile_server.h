@@ -1,0 +1,133 @@
+// What viewers fetch from a tile store (tile_store.h): the LOD hierarchy as
+// JSON and each LOD node as a compact binary blob with its points' colors in
+// one merge mode. Encoded nodes are cached in a byte-bounded LRU; every node
+// carries a version derived from the colors files of the tiles it covers, so
+// a viewer refetches exactly the nodes whose colors changed while the
+// session is processing (ETag / If-None-Match, or ?v= in the URL).
+//
+// Node binary format (little endian), kNodeFormatVersion 1:
+//   0   char[4]  magic "LMN1"
+//   4   u32      num_points n
+//   8   u32      flags: bit 0 = some point is colored
+//   12  u32      header bytes (64)
+//   16  f64[3]   origin: the node cube's minimum corner, world frame
+//   40  f64      scale: world position = origin + q * scale (q below)
+//   48  u32      colored points
+//   52  u32[3]   reserved (0)
+//   64  u16[3n]  q: quantized positions relative to origin (x y z per point)
+//       u8[3n]   rgb (uncolored points: intensity gray)
+//       u16[n]   image id (index into the session's image list; 0xFFFF = none)
+//       u8[n]    score * 255, rounded (0 for uncolored points)
+//       u32[n]   source_index
+// Each array starts at a multiple of 4 bytes (zero padding), so a browser
+// can view it as a typed array without copying.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <unordered_map>
+#include <vector>
+
+#include "engine/merge.h"
+
+namespace limner::storage {
+
+class TileStore;
+class TileCache;
+class CandidateStore;
+class LodHierarchy;
+struct LodNode;
+
+constexpr int kNodeFormatVersion = 1;
+constexpr uint16_t kNoImage = 0xFFFF;
+
+struct TileServerOptions {
+  size_t node_cache_bytes = 64u << 20;   // encoded nodes
+  size_t tile_cache_bytes = 128u << 20;  // decoded tiles and their colors
+  // Optional: returns a compressed copy (gzip); kept with the node when it
+  // is at most 90 % of the raw size. Injected so storage needs no zlib.
+  std::function<std::string(const std::string&)> compress;
+};
+
+struct EncodedNode {
+  std::string key;
+  std::string version;  // hex; changes when a covered tile's colors change
+  std::string etag;     // quoted, strong; differs per mode
+  std::string body;     // the format above
+  std::string gzip;     // empty when compression does not pay
+  uint32_t points = 0;
+  size_t bytes() const { return body.size() + gzip.size() + key.size() + 128; }
+};
+
+// Thread-safe: many HTTP threads call Hierarchy and Node at once.
+class TileServer {
+ public:
+  // Throws limner::Error when dir holds no completely ingested store with LOD.
+  explicit TileServer(const std::string& dir, TileServerOptions options = {});
+  ~TileServer();
+  TileServer(const TileServer&) = delete;
+  TileServer& operator=(const TileServer&) = delete;
+
+  // Identity of the ingest behind this server (lod/refs.bin's inode, size,
+  // mtime): a re-ingested store gets a new one and needs a new server.
+  static std::string StoreIdentity(const std::string& dir);
+  const std::string& identity() const { return identity_; }
+
+  // {"format", "geometry": {cube_origin, cube_size, spacing, grid,
+  // tile_depth}, "points", "colored_tiles", "modes", "nodes": [{key, points,
+  // bounds, children, version}]} with the current versions.
+  std::string HierarchyJson();
+  // The node's current version (the same in every mode: it changes with
+  // the colors of the tiles the node covers), or "" when no node has the key.
+  std::string NodeVersion(const std::string& key);
+  // The strong ETag of a node version in one mode.
+  static std::string Etag(const std::string& version, MergeMode mode);
+  // Throws NotFound when the key names no node.
+  std::shared_ptr<const EncodedNode> Node(const std::string& key, MergeMode mode);
+
+  struct Stats {
+    uint64_t hits = 0, misses = 0, evictions = 0;
+    size_t bytes = 0, entries = 0;
+  };
+  Stats stats() const;
+
+ private:
+  struct Versions;      // colors versions per tile and coarse node
+  struct TileColors;    // one tile's colors in one mode, ready to copy
+  struct TileGeometry;  // fixed per ingest: tile of each node, tight bounds
+  std::shared_ptr<const Versions> CurrentVersions();
+  std::shared_ptr<const EncodedNode> Encode(const LodNode& node, MergeMode mode,
+                                            const Versions& versions);
+  std::shared_ptr<const TileColors> Colors(uint32_t tile, MergeMode mode, uint64_t version);
+  std::string VersionOf(const LodNode& node, const Versions& v) const;
+
+  std::string dir_;
+  TileServerOptions options_;
+  std::string identity_;
+  std::unique_ptr<TileStore> store_;
+  std::unique_ptr<TileCache> tiles_;
+  std::unique_ptr<CandidateStore> candidates_;
+  std::unique_ptr<LodHierarchy> lod_;
+  float gray_lo_ = 0, gray_hi_ = 1;  // intensity range mapped to gray
+
+  std::mutex versions_mutex_;
+  std::shared_ptr<const Versions> versions_;
+  int64_t gate_colors_ns_ = -1, gate_candidates_ns_ = -1;
+  bool gate_stable_ = false;
+  int64_t last_scan_ns_ = 0;
+  std::unique_ptr<TileGeometry> geo_;
+
+  mutable std::mutex cache_mutex_;
+  struct CacheEntry;
+  std::unordered_map<std::string, std::shared_ptr<CacheEntry>> cache_;
+  uint64_t clock_ = 0;
+  size_t cache_bytes_ = 0;
+  Stats stats_;
+  std::unordered_map<uint64_t, std::shared_ptr<const TileColors>> colors_;
+  size_t colors_bytes_ = 0;
+};
+
+}  // namespace limner::storage

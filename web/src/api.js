@@ -1,0 +1,31 @@
+// The limnerd REST API (api/openapi.yaml), as the viewer uses it.
+const API = '/api/v1';
+
+async function json(path) {
+  const res = await fetch(API + path);
+  const body = await res.json().catch(() => null);
+  if (!res.ok) {
+    const message = body && body.error ? body.error.message : res.statusText;
+    const error = new Error(message);
+    error.status = res.status;
+    error.code = body && body.error ? body.error.code : '';
+    throw error;
+  }
+  return body;
+}
+
+export const listSessions = () => json('/sessions').then((b) => b.sessions);
+export const getSession = (sid) => json(`/sessions/${sid}`);
+export const getJobs = (sid) => json(`/sessions/${sid}/jobs`).then((b) => b.jobs);
+export const getImages = (sid) => json(`/sessions/${sid}/images`).then((b) => b.images);
+export const getHierarchy = (sid) => json(`/sessions/${sid}/tiles/hierarchy.json`);
+export const getProvenance = (sid, index) => json(`/sessions/${sid}/points/${index}/provenance`);
+
+export function nodeUrl(sid, key, mode, version) {
+  return `${API}/sessions/${sid}/tiles/nodes/${key}.bin?mode=${mode}&v=${version}`;
+}
+
+export function cropUrl(sid, image, u, v) {
+  const q = `u=${u.toFixed(2)}&v=${v.toFixed(2)}&size=48&zoom=5`;
+  return `${API}/sessions/${sid}/images/${encodeURIComponent(image)}/crop?${q}`;
+}

@@ -1,0 +1,447 @@
+// The Limner viewer: session list with job progress, the session's colored
+// map streamed as LOD nodes, live color modes, point provenance with the
+// source-image crop, distance measurement. `/?session=SID` opens a session.
+import * as THREE from 'three';
+import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
+import * as api from './api.js';
+import { createSharedUniforms, DISPLAY_MODES, EyeDome } from './materials.js';
+import { PointOctree } from './octree.js';
+import { ProvenancePanel } from './provenance.js';
+import { Measurement } from './measure.js';
+
+const $ = (id) => document.getElementById(id);
+const SESSION_POLL_MS = 2000;
+const HIERARCHY_POLL_MS = 3000; // while processing
+const IDLE_POLL_MS = 15000; // otherwise: colors can still change (a re-merge); 304s are cheap
+
+// Node colors are sRGB bytes shown as they are: no color management.
+THREE.ColorManagement.enabled = false;
+
+const canvas = $('canvas');
+const renderer = new THREE.WebGLRenderer({ canvas, antialias: false });
+renderer.outputColorSpace = THREE.LinearSRGBColorSpace;
+renderer.setPixelRatio(Math.min(window.devicePixelRatio, 2));
+renderer.setClearColor(0x1b1d22, 1);
+const scene = new THREE.Scene();
+const camera = new THREE.PerspectiveCamera(60, 1, 0.1, 1000);
+camera.up.set(0, 0, 1); // maps are z-up
+const controls = new OrbitControls(camera, canvas);
+controls.enableDamping = false;
+const shared = createSharedUniforms();
+const edl = new EyeDome(renderer);
+const overlay = new THREE.Group(); // picked point, measurement
+scene.add(overlay);
+
+const state = {
+  sid: new URLSearchParams(location.search).get('session') || '',
+  session: null,
+  octree: null,
+  dirty: true,
+  edl: true,
+  colorMode: 'reliability',
+  measuring: false,
+  sessionTimer: 0,
+  firstColoredFrameMs: -1,
+};
+
+const provenance = new ProvenancePanel(() => state.sid);
+const measurement = new Measurement(overlay, $('measure-result'));
+
+function requestRender() {
+  state.dirty = true;
+}
+controls.addEventListener('change', requestRender);
+
+function resize() {
+  const rect = canvas.getBoundingClientRect();
+  const width = Math.max(1, Math.floor(rect.width));
+  const height = Math.max(1, Math.floor(rect.height));
+  renderer.setSize(width, height, false);
+  const ratio = renderer.getPixelRatio();
+  edl.setSize(width * ratio, height * ratio);
+  camera.aspect = width / height;
+  camera.updateProjectionMatrix();
+  requestRender();
+}
+window.addEventListener('resize', resize);
+// The side panels change the canvas size without a window resize.
+new ResizeObserver(resize).observe(canvas);
+
+// Renders when something changed; while nodes stream in, at most every
+// 150 ms, so a slow (software) GL does not hold back the loads.
+function frame(now) {
+  const loading = state.octree && state.octree.loading > 0;
+  if (state.dirty && (!loading || now - (state.lastRender || 0) > 150)) {
+    state.dirty = false;
+    state.lastRender = now;
+    render();
+  }
+  requestAnimationFrame(frame);
+}
+
+function render() {
+  const t0 = performance.now();
+  renderInner();
+  state.renderMs = performance.now() - t0;
+  state.renders = (state.renders || 0) + 1;
+}
+
+function renderInner() {
+  const height = canvas.getBoundingClientRect().height || 1;
+  if (state.octree) {
+    // Near/far follow the distance to the target: depth precision for EDL.
+    const distance = camera.position.distanceTo(controls.target);
+    const size = state.octree.bounds.getSize(new THREE.Vector3()).length();
+    camera.near = Math.max(distance / 2000, 0.01);
+    camera.far = distance + size * 2;
+    camera.updateProjectionMatrix();
+    camera.updateMatrixWorld();
+    shared.screenScale.value =
+      (height * renderer.getPixelRatio()) / (2 * Math.tan(THREE.MathUtils.degToRad(camera.fov) / 2));
+    state.octree.update(camera, height);
+  }
+  if (state.edl) edl.render(scene, camera);
+  else renderer.render(scene, camera);
+  updateStats();
+  if (state.firstColoredFrameMs < 0 && state.octree && state.octree.renderedPoints > 0 && anyColoredDrawn())
+    state.firstColoredFrameMs = performance.now();
+}
+
+function anyColoredDrawn() {
+  return state.octree.selected.some((n) => n.data && n.data.colored > 0);
+}
+
+function updateStats() {
+  const o = state.octree;
+  if (!o) return;
+  $('stats').textContent =
+    `${o.points.toLocaleString()} points in ${o.nodes.size} nodes\n` +
+    `drawn: ${o.renderedPoints.toLocaleString()} points, ${o.group.children.length} nodes\n` +
+    `loaded: ${o.loadedPoints.toLocaleString()} points; loading ${o.loading}; fetched ${o.fetched}` +
+    (o.failed ? `; ${o.failed} failed` : '');
+}
+
+// ---- sessions ----
+
+async function refreshSessions() {
+  let sessions = [];
+  try {
+    sessions = await api.listSessions();
+  } catch (error) {
+    $('message').textContent = `cannot list sessions: ${error.message}`;
+    return;
+  }
+  const list = $('sessions');
+  list.textContent = '';
+  for (const s of sessions) {
+    const li = document.createElement('li');
+    li.dataset.sid = s.id;
+    li.className = s.id === state.sid ? 'selected' : '';
+    const progress = s.state === 'processing' ? ` ${Math.round(s.progress * 100)} %` : '';
+    li.innerHTML = `<span class="state"></span><span class="name"></span>`;
+    li.querySelector('.name').textContent = s.name;
+    li.querySelector('.state').textContent = s.state + progress;
+    li.title = s.id;
+    li.addEventListener('click', () => openSession(s.id));
+    list.appendChild(li);
+  }
+  if (!sessions.length)
+    list.innerHTML = '<li>no sessions yet: <code>limner upload BUNDLE --process</code></li>';
+}
+
+async function openSession(sid) {
+  if (sid !== state.sid) {
+    history.pushState(null, '', `/?session=${encodeURIComponent(sid)}`);
+    state.sid = sid;
+  }
+  if (state.octree) {
+    scene.remove(state.octree.group);
+    state.octree = null;
+  }
+  provenance.hide();
+  measurement.clear();
+  state.firstColoredFrameMs = -1;
+  for (const li of $('sessions').children) li.className = li.dataset.sid === sid ? 'selected' : '';
+  $('session-panel').hidden = false;
+  $('controls').hidden = false;
+  clearTimeout(state.sessionTimer);
+  await pollSession();
+}
+
+// Session status and jobs; the hierarchy until it exists, then its versions
+// while the session processes (nodes whose colors changed reload).
+async function pollSession() {
+  const sid = state.sid;
+  if (!sid) return;
+  try {
+    const session = await api.getSession(sid);
+    if (sid !== state.sid) return;
+    state.session = session;
+    $('session-title').textContent = session.name;
+    const j = session.jobs;
+    $('session-state').textContent =
+      `${session.state}: ${session.colored.toLocaleString()} of ${session.points.toLocaleString()} points colored`;
+    $('session-progress').value = session.progress;
+    $('jobs').textContent = j.total
+      ? `jobs: ${j.done} done, ${j.running} running, ${j.queued} queued, ${j.failed} failed`
+      : 'no jobs yet';
+    if (session.state === 'processing') {
+      const jobs = await api.getJobs(sid);
+      const running = jobs
+        .filter((x) => x.state === 'running')
+        .map((x) => `${x.kind || 'job'} ${x.id}: ${Math.round((x.progress || 0) * 100)} %`);
+      if (running.length) $('jobs').textContent += '\n' + running.join('\n');
+    }
+    if (!state.octree) await loadHierarchy(sid);
+    else await refreshHierarchy(sid);
+    refreshSessions();
+  } catch (error) {
+    $('message').textContent = error.message;
+  }
+  if (sid === state.sid)
+    state.sessionTimer = setTimeout(
+      pollSession,
+      !state.octree
+        ? SESSION_POLL_MS
+        : state.session && state.session.state === 'processing'
+          ? HIERARCHY_POLL_MS
+          : IDLE_POLL_MS,
+    );
+}
+
+async function loadHierarchy(sid) {
+  let hierarchy;
+  try {
+    hierarchy = await api.getHierarchy(sid);
+  } catch (error) {
+    $('message').textContent =
+      error.status === 404 ? `${error.message} (the map appears once it is processed)` : error.message;
+    return;
+  }
+  if (sid !== state.sid) return;
+  $('message').textContent = '';
+  const octree = new PointOctree({ sid, hierarchy, sharedUniforms: shared, onChange: requestRender });
+  octree.setMode(serverMode(state.colorMode));
+  octree.setPointBudget(Number($('budget').value));
+  state.octree = octree;
+  scene.add(octree.group);
+  frameView(octree.bounds);
+}
+
+async function refreshHierarchy(sid) {
+  try {
+    const hierarchy = await api.getHierarchy(sid);
+    if (sid === state.sid && state.octree) {
+      if (
+        hierarchy.identity !== undefined &&
+        state.octree.identity &&
+        hierarchy.identity !== state.octree.identity
+      ) {
+        state.octree = null; // re-ingested: start over
+        return loadHierarchy(sid);
+      }
+      state.octree.applyHierarchy(hierarchy);
+    }
+  } catch (error) {
+    console.warn('hierarchy refresh failed', error);
+  }
+}
+
+function frameView(box) {
+  const center = box.getCenter(new THREE.Vector3());
+  const size = box.getSize(new THREE.Vector3());
+  const radius = Math.max(size.length() / 2, 1);
+  controls.target.copy(center);
+  camera.position.set(center.x - radius * 0.35, center.y - radius * 0.75, center.z + radius * 0.55);
+  camera.lookAt(center);
+  controls.update();
+  requestRender();
+}
+
+// ---- controls ----
+
+const serverMode = (mode) => (mode === 'first' || mode === 'mean' ? mode : 'reliability');
+
+$('color-mode').addEventListener('change', (e) => setColorMode(e.target.value));
+function setColorMode(mode) {
+  state.colorMode = mode;
+  $('color-mode').value = mode;
+  shared.displayMode.value =
+    mode === 'score' ? DISPLAY_MODES.score : mode === 'image' ? DISPLAY_MODES.image : DISPLAY_MODES.rgb;
+  if (state.octree) state.octree.setMode(serverMode(mode));
+  requestRender();
+}
+$('budget').addEventListener(
+  'change',
+  (e) => state.octree && state.octree.setPointBudget(Number(e.target.value)),
+);
+$('point-size').addEventListener('input', (e) => {
+  shared.pointSize.value = Number(e.target.value);
+  requestRender();
+});
+$('edl').addEventListener('change', (e) => {
+  state.edl = e.target.checked;
+  requestRender();
+});
+$('measure').addEventListener('change', (e) => {
+  state.measuring = e.target.checked;
+  if (!state.measuring) measurement.clear();
+  requestRender();
+});
+window.addEventListener('popstate', () => {
+  const sid = new URLSearchParams(location.search).get('session') || '';
+  if (sid && sid !== state.sid) {
+    state.sid = sid;
+    openSession(sid);
+  }
+});
+
+// A click (not a drag) picks the nearest drawn point under the cursor.
+let downAt = null;
+canvas.addEventListener('pointerdown', (e) => (downAt = [e.clientX, e.clientY]));
+canvas.addEventListener('pointerup', (e) => {
+  if (!downAt || Math.hypot(e.clientX - downAt[0], e.clientY - downAt[1]) > 4) return;
+  const rect = canvas.getBoundingClientRect();
+  clickAt(e.clientX - rect.left, e.clientY - rect.top);
+});
+
+function pickAt(x, y) {
+  if (!state.octree) return null;
+  const rect = canvas.getBoundingClientRect();
+  return state.octree.pick(camera, rect.width, rect.height, x, y);
+}
+
+function clickAt(x, y) {
+  const hit = pickAt(x, y);
+  if (!hit) return null;
+  if (state.measuring) measurement.add(hit);
+  else {
+    measurement.mark(hit);
+    provenance.show(hit);
+  }
+  requestRender();
+  return hit;
+}
+
+// ---- test hooks (tests/browser/viewer_test.mjs) ----
+
+const snapshots = new Map();
+
+function readPixels() {
+  render(); // read back in the same task, before the frame is presented
+  const gl = renderer.getContext();
+  const w = gl.drawingBufferWidth,
+    h = gl.drawingBufferHeight;
+  const pixels = new Uint8Array(w * h * 4);
+  gl.readPixels(0, 0, w, h, gl.RGBA, gl.UNSIGNED_BYTE, pixels);
+  return { w, h, pixels };
+}
+
+// Keeps the current frame under `name`; with `against`, the fraction of
+// pixels that changed (by more than 12 summed levels) since that frame.
+function snapshot(name, against) {
+  const { pixels } = readPixels();
+  snapshots.set(name, pixels);
+  const old = against && snapshots.get(against);
+  if (!old || old.length !== pixels.length) return null;
+  let changed = 0;
+  for (let i = 0; i < pixels.length; i += 4)
+    if (
+      Math.abs(pixels[i] - old[i]) +
+        Math.abs(pixels[i + 1] - old[i + 1]) +
+        Math.abs(pixels[i + 2] - old[i + 2]) >
+      12
+    )
+      changed++;
+  return changed / (pixels.length / 4);
+}
+
+function pixelStats() {
+  const { w, h, pixels } = readPixels();
+  const bg = [0x1b, 0x1d, 0x22];
+  let covered = 0,
+    chroma = 0;
+  const colors = new Set();
+  let sum = [0, 0, 0];
+  for (let i = 0; i < pixels.length; i += 4) {
+    const r = pixels[i],
+      g = pixels[i + 1],
+      b = pixels[i + 2];
+    if (Math.abs(r - bg[0]) + Math.abs(g - bg[1]) + Math.abs(b - bg[2]) < 6) continue;
+    covered++;
+    if (Math.max(r, g, b) - Math.min(r, g, b) > 24) chroma++;
+    colors.add(((r >> 3) << 10) | ((g >> 3) << 5) | (b >> 3));
+    sum[0] += r;
+    sum[1] += g;
+    sum[2] += b;
+  }
+  return {
+    width: w,
+    height: h,
+    covered,
+    coveredFraction: covered / (w * h),
+    chroma,
+    distinctColors: colors.size,
+    mean: sum.map((s) => s / Math.max(covered, 1)),
+  };
+}
+
+// Screen position (CSS pixels in the canvas) of a drawn colored point that a
+// click there would pick.
+function findColoredPoint() {
+  const o = state.octree;
+  if (!o) return null;
+  const rect = canvas.getBoundingClientRect();
+  const v = new THREE.Vector3();
+  for (let attempt = 0; attempt < 400; attempt++) {
+    const nodes = o.selected.filter((n) => n.data && n.data.colored > 0);
+    if (!nodes.length) return null;
+    const node = nodes[attempt % nodes.length];
+    const i = Math.floor(Math.random() * node.data.count);
+    if (node.data.image[i] === 0xffff) continue;
+    const q = node.data.position;
+    v.set(q[3 * i] / 65535, q[3 * i + 1] / 65535, q[3 * i + 2] / 65535)
+      .applyMatrix4(node.object.matrixWorld)
+      .project(camera);
+    const x = ((v.x + 1) / 2) * rect.width,
+      y = ((1 - v.y) / 2) * rect.height;
+    if (v.z > 1 || x < 20 || y < 20 || x > rect.width - 20 || y > rect.height - 20) continue;
+    const hit = pickAt(x, y);
+    if (hit && hit.colored) return { x, y, sourceIndex: hit.sourceIndex };
+  }
+  return null;
+}
+
+window.limnerViewer = {
+  get state() {
+    const o = state.octree;
+    return {
+      sid: state.sid,
+      session: state.session && state.session.state,
+      hierarchy: !!o,
+      idle: !!o && o.idle,
+      nodes: o ? o.nodes.size : 0,
+      drawnNodes: o ? o.group.children.length : 0,
+      renderedPoints: o ? o.renderedPoints : 0,
+      fetched: o ? o.fetched : 0,
+      failed: o ? o.failed : 0,
+      colorMode: state.colorMode,
+      renderMs: state.renderMs,
+      renders: state.renders,
+      firstColoredFrameMs: state.firstColoredFrameMs,
+      provenance: provenance.state,
+      measurement: measurement.distance,
+    };
+  },
+  pixelStats,
+  snapshot,
+  findColoredPoint,
+  clickAt,
+  setColorMode,
+};
+
+resize();
+requestAnimationFrame(frame);
+refreshSessions();
+if (state.sid) openSession(state.sid);
+else setInterval(refreshSessions, 5000);
