@@ -432,6 +432,11 @@ paths:
         otherwise `no-cache`. gzip (Content-Encoding) when accepted and at
         least 10 % smaller; Range requests get 206 on the identity bytes.
         Encoded nodes are cached in memory (LRU, 64 MiB per session).
+        Nodes above the tile level (they span many tiles; the root spans
+        all) are built into files in the session's store after every merge
+        (DIR/sessions/SID/store/nodes/KEY.MODE.VERSION.lmn) and served from
+        them, so the first frame of a big map reads no tiles; a coarse node
+        whose colors changed since is encoded once and its file replaced.
       parameters:
         - name: mode
           in: query
@@ -448,6 +453,9 @@ paths:
           headers:
             ETag: {schema: {type: string}}
             X-Node-Points: {schema: {type: integer}}
+            X-Node-Source:
+              description: "`file` when served from a node file built at merge, `encoded` when encoded from the tiles"
+              schema: {type: string, enum: [file, encoded]}
           content:
             application/octet-stream:
               schema: {type: string, format: binary}

@@ -206,15 +206,13 @@ class PolynomialProjector {
       b->keep[j] = keep;
       b->u[j] = ZeroUnless(keep, u), b->v[j] = ZeroUnless(keep, v), b->z[j] = zc;
       b->splat_px[j] = ZeroUnless(keep, splat);
-      if (kGeometry) {
-        const float rx = X - ccx, ry = Y - ccy, rz = Z - ccz;
-        const float range = std::sqrt(rx * rx + ry * ry + rz * rz);
-        // An undetermined (zero) normal counts as grazing.
-        const float dot = std::fabs(nx[j] * rx + ny[j] * ry + nz[j] * rz);
-        b->range[j] = range;
-        const float cos_inc = dot / (range > 1e-6f ? range : 1e-6f);
-        b->cos_incidence[j] = cos_inc < 1.0f ? cos_inc : 1.0f;
-      }
+      const float rx = X - ccx, ry = Y - ccy, rz = Z - ccz;
+      const float range = std::sqrt(rx * rx + ry * ry + rz * rz);
+      // An undetermined (zero) normal counts as grazing.
+      const float dot = std::fabs(nx[j] * rx + ny[j] * ry + nz[j] * rz);
+      b->range[j] = range;
+      const float cos_inc = dot / (range > 1e-6f ? range : 1e-6f);
+      b->cos_incidence[j] = cos_inc < 1.0f ? cos_inc : 1.0f;
     }
   }
 
@@ -251,14 +249,12 @@ class GenericProjector {
       }
       b->u[j] = uv[0], b->v[j] = uv[1], b->z[j] = pc.z();
       b->splat_px[j] = view_.splat_k * scene_.spacing[i] / pc.z();
-      if (kGeometry) {
-        const Eigen::Vector3f ray = position - centre;
-        const float range = ray.norm();
-        b->range[j] = range;
-        // An undetermined (zero) normal counts as grazing.
-        b->cos_incidence[j] =
-            std::min(1.0f, std::fabs(scene_.normals[i].dot(ray)) / std::max(range, 1e-6f));
-      }
+      const Eigen::Vector3f ray = position - centre;
+      const float range = ray.norm();
+      b->range[j] = range;
+      // An undetermined (zero) normal counts as grazing.
+      b->cos_incidence[j] =
+          std::min(1.0f, std::fabs(scene_.normals[i].dot(ray)) / std::max(range, 1e-6f));
     }
   }
 

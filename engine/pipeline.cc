@@ -70,8 +70,8 @@ void RefinePose(const SceneSource& scenes, const Camera& camera, const ImageView
 size_t ColorizeFromSource(const SceneSource& scenes, const Camera& camera,
                           const Rigid3d& world_from_camera, const ImageView& view, uint16_t index,
                           float reprojection_px, const ColorizeOptions& options,
-                          CandidateList* candidates) {
-  candidates->clear();
+                          const CandidateSink& sink, size_t* num_candidates) {
+  *num_candidates = 0;
   const size_t estimate = scenes.EstimatePoints(camera, world_from_camera, options.scene);
   // Twice the bare ratio: points crowd in some rows (the ground below the
   // horizon), and each strip carries its overlap.
@@ -81,11 +81,14 @@ size_t ColorizeFromSource(const SceneSource& scenes, const Camera& camera,
           : static_cast<int>(std::min<size_t>(
                 camera.height / (2 * kStripOverlapPx),
                 2 * ((estimate + options.max_scene_points - 1) / options.max_scene_points)));
+  CandidateList part;
   if (strips <= 1) {
     Scene scene;
     scenes.Extract(camera, world_from_camera, options.scene, &scene);
     ColorizeImage(scene, camera, world_from_camera, view, index, reprojection_px, options.colorizer,
-                  candidates);
+                  &part);
+    *num_candidates = part.size();
+    sink(&part);
     return scene.size();
   }
   size_t scene_points = 0;
@@ -93,7 +96,7 @@ size_t ColorizeFromSource(const SceneSource& scenes, const Camera& camera,
   // z-buffer cell), so the cells of a strip are the whole image's cells.
   const int step = std::max(kStripOverlapPx, (camera.height / strips + kStripOverlapPx - 1) /
                                                  kStripOverlapPx * kStripOverlapPx);
-  CandidateList part;
+  CandidateList own;
   for (int core0 = 0; core0 < camera.height; core0 += step) {
     const int core1 = std::min(camera.height, core0 + step);
     const int y0 = std::max(0, core0 - kStripOverlapPx);
@@ -103,22 +106,29 @@ size_t ColorizeFromSource(const SceneSource& scenes, const Camera& camera,
     crop.cy = camera.cy - y0;
     const ImageView crop_view{view.data + static_cast<size_t>(y0) * view.step, view.width, y1 - y0,
                               view.step};
-    Scene scene;
-    scenes.Extract(crop, world_from_camera, options.scene, &scene);
-    part.clear();
-    ColorizeImage(scene, crop, world_from_camera, crop_view, index, reprojection_px,
-                  options.colorizer, &part);
+    {
+      Scene scene;
+      scenes.Extract(crop, world_from_camera, options.scene, &scene);
+      part.clear();
+      ColorizeImage(scene, crop, world_from_camera, crop_view, index, reprojection_px,
+                    options.colorizer, &part);
+      scene_points += scene.size();
+    }  // the strip's scene goes before its candidates are handed on
+    own.clear();
     for (Candidate c : part) {
       c.v += static_cast<float>(y0);
       // The strip's own rows; the border flag of the image's top and bottom
       // rows is the strip's where they coincide, and never set at a cut.
       if (c.v < core0 || c.v >= core1) continue;
-      candidates->push_back(c);
+      own.push_back(c);
     }
-    scene_points += scene.size();
+    // Stable per run: a k-way merge of the runs (ties to the earlier run)
+    // is then the stable sort of their concatenation.
+    std::stable_sort(own.begin(), own.end(),
+                     [](const Candidate& a, const Candidate& b) { return a.point < b.point; });
+    *num_candidates += own.size();
+    sink(&own);
   }
-  std::stable_sort(candidates->begin(), candidates->end(),
-                   [](const Candidate& a, const Candidate& b) { return a.point < b.point; });
   return scene_points;
 }
 
@@ -179,6 +189,21 @@ ImageResult RunImageJob(const PreparedSession& session, const BundleImage& entry
 
 ImageResult RunImageJob(const SceneSource& scenes, const BundleImage& entry, const Camera& camera,
                         size_t index, const ColorizeOptions& options, CandidateList* candidates) {
+  candidates->clear();
+  size_t runs = 0;
+  ImageResult r = RunImageJob(scenes, entry, camera, index, options, [&](CandidateList* run) {
+    if (candidates->empty())
+      candidates->swap(*run);
+    else
+      candidates->insert(candidates->end(), run->begin(), run->end());
+    ++runs;
+  });
+  SortCandidateRuns(runs, candidates);
+  return r;
+}
+
+ImageResult RunImageJob(const SceneSource& scenes, const BundleImage& entry, const Camera& camera,
+                        size_t index, const ColorizeOptions& options, const CandidateSink& sink) {
   LIMNER_CHECK(index < 65535, "at most 65534 images per session");
   const auto job_start = std::chrono::steady_clock::now();
   ImageResult r;
@@ -191,12 +216,22 @@ ImageResult RunImageJob(const SceneSource& scenes, const BundleImage& entry, con
   const cv::Mat pixels = LoadImageChecked(entry.path, &camera);
   const ImageView view{pixels.data, pixels.cols, pixels.rows, pixels.step};
   if (options.refine) RefinePose(scenes, camera, view, options, &r);
-  r.scene_points =
-      ColorizeFromSource(scenes, camera, r.world_from_camera, view, static_cast<uint16_t>(index),
-                         static_cast<float>(r.reprojection_error_px), options, candidates);
-  r.candidates = candidates->size();
+  r.scene_points = ColorizeFromSource(
+      scenes, camera, r.world_from_camera, view, static_cast<uint16_t>(index),
+      static_cast<float>(r.reprojection_error_px), options,
+      [&](CandidateList* run) {
+        sink(run);
+        run->clear();
+      },
+      &r.candidates);
   r.time_ms = MsSince(job_start);
   return r;
+}
+
+void SortCandidateRuns(size_t num_runs, CandidateList* candidates) {
+  if (num_runs <= 1) return;
+  std::stable_sort(candidates->begin(), candidates->end(),
+                   [](const Candidate& a, const Candidate& b) { return a.point < b.point; });
 }
 
 ImageResult FailedImageResult(const BundleImage& image, const std::string& message) {

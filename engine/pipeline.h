@@ -78,6 +78,15 @@ struct ColorizeResult {
 
 using ProgressFn = std::function<void(const std::string&)>;
 
+// Receives an image job's candidates in runs, as they are produced, so a
+// caller can spill them instead of holding the whole list: a huge image's
+// candidates (a fifth of a 100 M-point map) would not fit a job's budget.
+// Each run is sorted by point (stable); the job's list is the runs'
+// concatenation stable-sorted by point, which is a single run's order as it
+// is when the scene is colored in one pass. The sink may take the run's
+// contents (it is cleared after the call).
+using CandidateSink = std::function<void(CandidateList* run)>;
+
 // The stages ColorizeBundle runs, callable one at a time so the daemon can
 // run each image as its own persistent job and still produce exactly what
 // ColorizeBundle produces on the same input:
@@ -104,6 +113,14 @@ ImageResult RunImageJob(const PreparedSession& session, const BundleImage& image
 // `scenes`, the in-memory map or the tile store.
 ImageResult RunImageJob(const SceneSource& scenes, const BundleImage& image, const Camera& camera,
                         size_t index, const ColorizeOptions& options, CandidateList* candidates);
+// The same job streaming its candidates to `sink` (see CandidateSink); the
+// result's `candidates` counts them all.
+ImageResult RunImageJob(const SceneSource& scenes, const BundleImage& image, const Camera& camera,
+                        size_t index, const ColorizeOptions& options, const CandidateSink& sink);
+
+// The order RunImageJob's CandidateList overload returns: the runs a sink
+// received, concatenated, stable-sorted by point when there are several.
+void SortCandidateRuns(size_t num_runs, CandidateList* candidates);
 
 // The SceneOptions of the alignment scene (options.scene widened by the
 // alignment margin); the store's frustum query uses the same.

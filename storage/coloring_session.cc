@@ -240,6 +240,12 @@ ImageResult ColoringSession::RunImage(const BundleImage& image, const Camera& ca
   return RunImageJob(scenes, image, camera, index, options_, candidates);
 }
 
+ImageResult ColoringSession::RunImage(const BundleImage& image, const Camera& camera, size_t index,
+                                      const CandidateSink& sink) const {
+  const StoreSceneSource scenes(*store_, *index_, cache_.get(), origin_);
+  return RunImageJob(scenes, image, camera, index, options_, sink);
+}
+
 ColoringSummary ColoringSession::Finish(std::vector<ImageResult>* images,
                                         const CandidateLoader& load) {
   const auto t0 = std::chrono::steady_clock::now();
@@ -263,6 +269,10 @@ ColoringSummary ColoringSession::Finish(std::vector<ImageResult>* images,
                           << " candidates loaded, its job reported " << (*images)[i].candidates);
   };
 
+  // The image jobs' tiles are not needed again before the exposure pass;
+  // dropping them now keeps them from adding to the largest image's list.
+  cache_->Clear();
+
   // Pass 1: the normalizers, one image at a time in session order.
   NormalizerAccumulator normalizers(total);
   CandidateList list;
@@ -275,14 +285,20 @@ ColoringSummary ColoringSession::Finish(std::vector<ImageResult>* images,
   // Pass 2: scores, then one block per (tile, image). The blocks can be
   // rebuilt from the spilled candidates until the final sync, so they are
   // not synced one by one.
+  // The blocks are written through a cache that keeps no tile: each image
+  // reads a tile once, and with a huge image's whole list (plus its
+  // grouping) in memory the shared cache's budget would come on top.
   candidates_->Clear();
-  candidates_->set_sync_each_write(false);
+  TileCache pass_cache(*store_, 0);
+  CandidateStore blocks(*store_, &pass_cache);
+  blocks.set_sync_each_write(false);
   for (size_t i = 0; i < num_images; ++i) {
     load_checked(i, &list);
     ScoreCandidateList(summary.normalizers, options_.score, &list);
-    candidates_->WriteImageBlocks(static_cast<uint16_t>(i), list);
+    blocks.WriteImageBlocks(static_cast<uint16_t>(i), list);
   }
   CandidateList().swap(list);
+  candidates_->set_sync_each_write(false);
 
   // Exposure gains from the blocks, grouped per tile (a point's views all
   // live in its tile); thread-local pair statistics merged at the end.

@@ -108,6 +108,11 @@ class ColoringSession {
   // limner::Error like RunImageJob (undecodable image, size mismatch).
   ImageResult RunImage(const BundleImage& image, const Camera& camera, size_t index,
                        CandidateList* candidates) const;
+  // The same job streaming its candidates to `sink` as each image strip is
+  // colored (e.g. CandidateSpillWriter::sink()), so a job holds one strip's
+  // candidates, not a fifth of a huge map's.
+  ImageResult RunImage(const BundleImage& image, const Camera& camera, size_t index,
+                       const CandidateSink& sink) const;
 
   // After every image's job (failed ones: FailedImageResult, no candidates;
   // load is not called for images with candidates == 0). Replaces whatever

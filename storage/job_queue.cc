@@ -1,5 +1,6 @@
 #include "storage/job_queue.h"
 
+#include <algorithm>
 #include <chrono>
 
 namespace limner::storage {
@@ -127,6 +128,12 @@ void JobQueue::Finish(int64_t id, const std::string& error) {
   }
   // A finished image job may make its run's merge job claimable.
   Wake();
+}
+
+void JobQueue::SetProgress(int64_t id, double progress) {
+  std::lock_guard<std::recursive_mutex> lock(db_.mutex());
+  Statement s(db_, "UPDATE jobs SET progress = ? WHERE id = ? AND state = 'running'");
+  s.Bind(1, std::clamp(progress, 0.0, 1.0)).Bind(2, id).Run();
 }
 
 void JobQueue::Cancel(const std::string& session) {

@@ -45,8 +45,10 @@ class JobQueue {
   // Atomically claims the oldest claimable job; waits up to timeout_ms for one.
   std::optional<JobRow> Claim(int timeout_ms);
   void Finish(int64_t id, const std::string& error);  // done when error is empty, else failed
-  void Cancel(const std::string& session);            // deletes the session's jobs
-  void Wake();                                        // stops Claim() waits (shutdown)
+  // Progress of a running job, 0..1 (the job listing shows it).
+  void SetProgress(int64_t id, double progress);
+  void Cancel(const std::string& session);  // deletes the session's jobs
+  void Wake();                              // stops Claim() waits (shutdown)
 
   std::vector<JobRow> List(const std::string& session);
   JobCounts Count(const std::string& session);  // "" = all sessions

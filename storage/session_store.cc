@@ -29,6 +29,8 @@
 #include "storage/coloring_session.h"
 #include "storage/errors.h"
 #include "storage/store_nearest.h"
+#include "storage/tile_cache.h"
+#include "storage/tile_server.h"
 #include "storage/tile_store.h"
 
 namespace limner::storage {
@@ -668,9 +670,11 @@ void SessionStore::RunImageJob(const JobRow& job) {
   std::shared_ptr<SessionData> data = Data(job.session);
   const std::shared_ptr<ColoringSession> session = OpenStore(job.session, job.run, data.get());
   ColoringSession& coloring = *session;
+  queue_->SetProgress(job.id, 0.1);  // store open: the scene, alignment and coloring follow
   CandidateList candidates;
   const ImageResult r =
       coloring.RunImage(entry, cameras.at(entry.camera), job.image_index, &candidates);
+  queue_->SetProgress(job.id, 0.9);
   WriteCandidateSpill(run_dir + "/img-" + std::to_string(job.image_index) + ".cand", r, candidates);
 }
 
@@ -729,8 +733,11 @@ void SessionStore::RunMergeJob(const JobRow& job) {
     ImageResult ignored;
     ReadCandidateSpill(spill(i), &ignored, list);
   });
+  queue_->SetProgress(job.id, 0.6);
   coloring.WriteColoredPly(run_dir + "/colored.ply");
+  queue_->SetProgress(job.id, 0.9);
   WriteReport(run_dir + "/report.json", ToReportResult(images, summary));
+  BuildNodeFiles(TileStoreDir(job.session));  // viewers' coarse nodes: no tile reads per request
   catalog_->SetResult(job.session, "done", "", static_cast<int64_t>(summary.colored));
   // Earlier runs' outputs are superseded now; keeping them would grow the
   // data dir by a map's candidates per re-process.
@@ -886,6 +893,23 @@ std::string SessionStore::NearestJson(const std::string& sid, double x, double y
 }
 
 JobCounts SessionStore::AllJobCounts() { return queue_->Count(""); }
+
+SessionStore::CacheTotals SessionStore::TileCacheTotals() {
+  CacheTotals total;
+  std::lock_guard<std::mutex> lock(cache_mutex_);
+  for (const auto& [sid, data] : cache_) {
+    std::shared_ptr<ColoringSession> coloring;
+    {
+      std::lock_guard<std::mutex> data_lock(data->mutex);
+      coloring = data->coloring;
+    }
+    if (!coloring) continue;
+    const TileCacheStats s = coloring->cache()->stats();
+    total.hits += s.hits, total.misses += s.misses, total.evictions += s.evictions;
+    total.bytes += s.bytes, total.capacity_bytes += s.capacity_bytes;
+  }
+  return total;
+}
 
 int64_t SessionStore::PointsColored() {
   int64_t n = 0;

@@ -92,6 +92,14 @@ class SessionStore {
 
   // For /metrics.
   JobCounts AllJobCounts();
+  // Tile caches of the sessions open now (hits and misses since they opened).
+  // Its own struct: this header stays free of Eigen, which the HTTP layer
+  // must not include after httplib (resolv.h's `_res` macro breaks it).
+  struct CacheTotals {
+    uint64_t hits = 0, misses = 0, evictions = 0;
+    size_t bytes = 0, capacity_bytes = 0;
+  };
+  CacheTotals TileCacheTotals();
   int64_t PointsColored();
 
   // Plain file names and camera names: no separators, no leading dot.

@@ -1,12 +1,19 @@
 #include "storage/tile_server.h"
 
+#include <fcntl.h>
 #include <sys/stat.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
+#include <map>
+#include <set>
+#include <sstream>
+#include <thread>
 #include <iterator>
 #include <nlohmann/json.hpp>
 #include <type_traits>
@@ -100,6 +107,95 @@ void AppendBox(nlohmann::json* out, const Eigen::AlignedBox3d& b) {
   *out = {b.min().x(), b.min().y(), b.min().z(), b.max().x(), b.max().y(), b.max().z()};
 }
 
+// Byte offsets of the arrays of a node of `count` points (format above).
+struct NodeLayout {
+  explicit NodeLayout(size_t count)
+      : pos(kHeaderBytes),
+        rgb(pos + Pad4(6 * count)),
+        img(rgb + Pad4(3 * count)),
+        score(img + Pad4(2 * count)),
+        index(score + Pad4(count)),
+        total(index + 4 * count) {}
+  size_t pos, rgb, img, score, index, total;
+};
+
+// Fills one node body point by point; shared by on-request encoding and
+// BuildNodeFiles so both give the same bytes.
+struct PointWriter {
+  PointWriter(std::string* body, size_t count, const Eigen::Vector3d& node_origin,
+              double node_scale, float lo, float hi)
+      : layout(count), origin(node_origin), scale(node_scale), gray_lo(lo), gray_hi(hi) {
+    body->assign(layout.total, '\0');
+    p = body->data();
+  }
+  void Put(size_t k, const TileData& tile, uint32_t i, const std::vector<uint8_t>& rgb,
+           const std::vector<uint16_t>& image, const std::vector<uint8_t>& score) {
+    auto* q = reinterpret_cast<uint16_t*>(p + layout.pos);
+    auto* out_rgb = reinterpret_cast<uint8_t*>(p + layout.rgb);
+    auto* out_img = reinterpret_cast<uint16_t*>(p + layout.img);
+    auto* out_score = reinterpret_cast<uint8_t*>(p + layout.score);
+    auto* out_index = reinterpret_cast<uint32_t*>(p + layout.index);
+    const Eigen::Vector3d rel = tile.World(i) - origin;
+    for (int a = 0; a < 3; ++a)
+      q[3 * k + a] = uint16_t(std::clamp<long>(std::lround(rel[a] / scale), 0, 65535));
+    out_index[k] = tile.source_index[i];
+    if (!rgb.empty() && image[i] != kNoImage) {
+      std::memcpy(out_rgb + 3 * k, &rgb[3 * i], 3);
+      out_img[k] = image[i];
+      out_score[k] = score[i];
+      ++colored;
+    } else {
+      const float gray_scale = 255.0f / (gray_hi - gray_lo);
+      const float in =
+          tile.intensity.empty() ? gray_hi * 0.6f + gray_lo * 0.4f : tile.intensity[i];
+      const uint8_t gray = uint8_t(std::clamp((in - gray_lo) * gray_scale, 0.0f, 255.0f));
+      out_rgb[3 * k] = out_rgb[3 * k + 1] = out_rgb[3 * k + 2] = gray;
+      out_img[k] = kNoImage;
+      out_score[k] = 0;
+    }
+  }
+  void Header(uint32_t count) {
+    const uint32_t header_u32[3] = {count, colored ? 1u : 0u, kHeaderBytes};
+    std::memcpy(p, "LMN1", 4);
+    std::memcpy(p + 4, header_u32, 12);
+    const double o[4] = {origin.x(), origin.y(), origin.z(), scale};
+    std::memcpy(p + 16, o, 32);
+    std::memcpy(p + 48, &colored, 4);
+  }
+  NodeLayout layout;
+  Eigen::Vector3d origin;
+  double scale;
+  float gray_lo, gray_hi;
+  char* p = nullptr;
+  uint32_t colored = 0;
+};
+
+// tmp + fsync + rename with a name unique per thread: the daemon's HTTP
+// threads and a merge job may write the same node file at once.
+bool WriteFileReplacing(const std::string& path, const std::string& content) {
+  static std::atomic<uint64_t> counter{0};
+  std::ostringstream tmp;
+  tmp << path << ".tmp." << ::getpid() << "." << ++counter;
+  const std::string t = tmp.str();
+  const int fd = ::open(t.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd < 0) return false;
+  size_t done = 0;
+  while (done < content.size()) {
+    const ssize_t w = ::write(fd, content.data() + done, content.size() - done);
+    if (w <= 0) break;
+    done += size_t(w);
+  }
+  const bool ok = done == content.size() && ::fsync(fd) == 0;
+  ::close(fd);
+  if (!ok || std::rename(t.c_str(), path.c_str()) != 0) {
+    std::remove(t.c_str());
+    return false;
+  }
+  return true;
+}
+
+constexpr char kNodeFileSuffix[] = ".lmn";
+
 }  // namespace
 
 struct TileServer::Versions {
@@ -161,13 +257,29 @@ TileServer::TileServer(const std::string& dir, TileServerOptions options)
   }
 
   // Gray for uncolored points: the 1st-99th intensity percentiles of a
-  // sample of tiles, so one bright reflector does not darken the map.
-  if (store_->has_intensity() && !store_->tiles().empty()) {
+  // sample of tiles, so one bright reflector does not darken the map. The
+  // sample reads 16 whole tiles (seconds on a 100 M map, before the first
+  // node), so BuildNodeFiles records it for the next server of this ingest.
+  {
+    std::ifstream in(dir_ + "/nodes/gray.txt");
+    std::string id;
+    float lo = 0, hi = 0;
+    if (in >> id >> lo >> hi && id == identity_ && hi > lo) {
+      gray_lo_ = lo;
+      gray_hi_ = hi;
+      gray_known_ = true;
+    }
+  }
+  if (!gray_known_ && store_->has_intensity() && !store_->tiles().empty()) {
     std::vector<float> sample;
     const auto& all = store_->tiles();
     const size_t step = std::max<size_t>(1, all.size() / 16);
-    for (size_t i = 0; i < all.size(); i += step) {
+    // Tiles are read whole: stop at ~4 M points (a 100 M map has tiles of
+    // millions), which still spreads the sample over several tiles.
+    uint64_t read = 0;
+    for (size_t i = 0; i < all.size() && read < 4'000'000; i += step) {
       const auto tile = tiles_->Get(all[i].id);
+      read += tile->size();
       const size_t k = std::max<size_t>(1, tile->intensity.size() / 4000);
       for (size_t j = 0; j < tile->intensity.size(); j += k) sample.push_back(tile->intensity[j]);
     }
@@ -176,11 +288,21 @@ TileServer::TileServer(const std::string& dir, TileServerOptions options)
       gray_lo_ = sample[sample.size() / 100];
       gray_hi_ = sample[sample.size() * 99 / 100];
       if (!(gray_hi_ > gray_lo_)) gray_hi_ = gray_lo_ + 1;
+      WriteGray();
     }
   }
 }
 
 TileServer::~TileServer() = default;
+
+void TileServer::WriteGray() const {
+  std::error_code ec;
+  std::filesystem::create_directories(dir_ + "/nodes", ec);
+  std::ostringstream gray;
+  gray.precision(9);
+  gray << identity_ << " " << gray_lo_ << " " << gray_hi_ << "\n";
+  WriteFileReplacing(dir_ + "/nodes/gray.txt", gray.str());  // a cache: may fail
+}
 
 std::shared_ptr<const TileServer::Versions> TileServer::CurrentVersions() {
   // A directory's mtime changes whenever a file is renamed into it, which is
@@ -352,6 +474,45 @@ std::shared_ptr<const TileServer::TileColors> TileServer::Colors(uint32_t tile, 
   return c;
 }
 
+bool TileServer::IsCoarse(const LodNode& n) const { return n.depth < lod_->geometry().tile_depth; }
+
+std::string TileServer::NodeFilePath(const std::string& key, MergeMode mode,
+                                     const std::string& version) const {
+  return dir_ + "/nodes/" + key + "." + MergeModeName(mode) + "." + version + kNodeFileSuffix;
+}
+
+std::string TileServer::ReadNodeFile(const std::string& path, uint32_t points) const {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return "";
+  std::string b((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  uint32_t n = 0;
+  // A file cut short (a crash before the rename reached the disk) is ignored.
+  if (b.size() < kHeaderBytes || std::memcmp(b.data(), "LMN1", 4) != 0) return "";
+  std::memcpy(&n, b.data() + 4, 4);
+  if (n != points || b.size() != NodeLayout(n).total) return "";
+  return b;
+}
+
+void TileServer::Finalize(EncodedNode* node) const {
+  if (options_.compress) {
+    std::string z = options_.compress(node->body);
+    if (!z.empty() && z.size() * 10 <= node->body.size() * 9) node->gzip = std::move(z);
+  }
+}
+
+void TileServer::WriteNodeFile(const std::string& key, MergeMode mode, const EncodedNode& node) {
+  std::error_code ec;
+  std::filesystem::create_directories(dir_ + "/nodes", ec);
+  const std::string path = NodeFilePath(key, mode, node.version);
+  if (!WriteFileReplacing(path, node.body)) return;  // a cache: failing to write costs only time
+  std::lock_guard<std::mutex> lock(files_mutex_);
+  std::string& last = written_[key + "|" + MergeModeName(mode)];
+  // The version this server wrote before is stale now: keep the directory
+  // from growing by one set of coarse nodes per color change.
+  if (!last.empty() && last != path) std::remove(last.c_str());
+  last = path;
+}
+
 std::shared_ptr<const EncodedNode> TileServer::Encode(const LodNode& n, MergeMode mode,
                                                       const Versions& v) {
   static_assert(sizeof(Rgb) == 3, "Rgb is three bytes");
@@ -360,30 +521,13 @@ std::shared_ptr<const EncodedNode> TileServer::Encode(const LodNode& n, MergeMod
   const size_t count = refs.size();
   const double size = g.NodeSize(n.depth);
   const Eigen::Vector3d origin = g.cube_origin + Eigen::Vector3d(n.x, n.y, n.z) * size;
-  const double scale = size / 65535.0;
 
-  const size_t pos_off = kHeaderBytes;
-  const size_t rgb_off = pos_off + Pad4(6 * count);
-  const size_t img_off = rgb_off + Pad4(3 * count);
-  const size_t score_off = img_off + Pad4(2 * count);
-  const size_t index_off = score_off + Pad4(count);
-  const size_t total = index_off + 4 * count;
   auto out = std::make_shared<EncodedNode>();
   out->key = n.Key();
   out->points = uint32_t(count);
   out->version = VersionOf(n, v);
   out->etag = Etag(out->version, mode);
-  std::string& b = out->body;
-  b.assign(total, '\0');
-  char* p = b.data();
-  auto* q = reinterpret_cast<uint16_t*>(p + pos_off);
-  auto* rgb = reinterpret_cast<uint8_t*>(p + rgb_off);
-  auto* img = reinterpret_cast<uint16_t*>(p + img_off);
-  auto* score = reinterpret_cast<uint8_t*>(p + score_off);
-  auto* index = reinterpret_cast<uint32_t*>(p + index_off);
-
-  uint32_t colored = 0;
-  const float gray_scale = 255.0f / (gray_hi_ - gray_lo_);
+  PointWriter w(&out->body, count, origin, size / 65535.0, gray_lo_, gray_hi_);
   uint32_t cur_tile = ~0u;
   std::shared_ptr<const TileData> tile;
   std::shared_ptr<const TileColors> colors;
@@ -395,35 +539,108 @@ std::shared_ptr<const EncodedNode> TileServer::Encode(const LodNode& n, MergeMod
       colors = Colors(r.tile, mode, v.tile.count(r.tile) ? v.tile.at(r.tile) : 0);
     }
     LIMNER_CHECK(r.index < tile->size(), "node " << n.Key() << ": reference past tile " << r.tile);
-    const Eigen::Vector3d rel = tile->World(r.index) - origin;
-    for (int a = 0; a < 3; ++a)
-      q[3 * k + a] = uint16_t(std::clamp<long>(std::lround(rel[a] / scale), 0, 65535));
-    index[k] = tile->source_index[r.index];
-    if (!colors->rgb.empty() && colors->image[r.index] != kNoImage) {
-      std::memcpy(rgb + 3 * k, &colors->rgb[3 * r.index], 3);
-      img[k] = colors->image[r.index];
-      score[k] = colors->score[r.index];
-      ++colored;
-    } else {
-      const float in =
-          tile->intensity.empty() ? gray_hi_ * 0.6f + gray_lo_ * 0.4f : tile->intensity[r.index];
-      const uint8_t gray = uint8_t(std::clamp((in - gray_lo_) * gray_scale, 0.0f, 255.0f));
-      rgb[3 * k] = rgb[3 * k + 1] = rgb[3 * k + 2] = gray;
-      img[k] = kNoImage;
-      score[k] = 0;
+    w.Put(k, *tile, r.index, colors->rgb, colors->image, colors->score);
+  }
+  w.Header(uint32_t(count));
+  Finalize(out.get());
+  return out;
+}
+
+NodeFilesSummary TileServer::WriteNodeFiles(const std::vector<MergeMode>& modes) {
+  namespace fs = std::filesystem;
+  const auto start = std::chrono::steady_clock::now();
+  NodeFilesSummary summary;
+  const auto v = CurrentVersions();
+  const LodGeometry& g = lod_->geometry();
+  std::error_code ec;
+  fs::create_directories(dir_ + "/nodes", ec);
+
+  // Every coarse node whose files for the current version are not all
+  // there yet, with the slots its references fill, grouped by tile.
+  struct Job {
+    const LodNode* node;
+    std::string version;
+    std::vector<EncodedNode> out;  // per mode
+    std::vector<PointWriter> writers;
+  };
+  struct Slot {
+    uint32_t job, k, index;
+  };
+  std::vector<Job> jobs;
+  jobs.reserve(lod_->nodes().size());  // writers point into the jobs' bodies
+  std::map<uint32_t, std::vector<Slot>> by_tile;
+  std::set<std::string> current;  // file names to keep
+  for (const LodNode& n : lod_->nodes()) {
+    if (!IsCoarse(n)) continue;
+    ++summary.nodes;
+    const std::string version = VersionOf(n, *v);
+    bool have_all = true;
+    for (MergeMode m : modes) {
+      const std::string path = NodeFilePath(n.Key(), m, version);
+      current.insert(fs::path(path).filename().string());
+      // The size says the file is whole (it is renamed into place); its
+      // name says which colors it holds. Reading every file to check it
+      // would cost as much as the coarse levels' share of a rebuild.
+      std::error_code size_ec;
+      const uintmax_t bytes = fs::file_size(path, size_ec);
+      have_all = have_all && !size_ec && bytes == NodeLayout(n.num_points).total;
+    }
+    if (have_all) continue;
+    const std::vector<PointRef> refs = lod_->ReadNode(n);
+    const uint32_t j = uint32_t(jobs.size());
+    Job& job = jobs.emplace_back();
+    job.node = &n;
+    job.version = version;
+    job.out.resize(modes.size());
+    job.writers.reserve(modes.size());
+    const double size = g.NodeSize(n.depth);
+    const Eigen::Vector3d origin = g.cube_origin + Eigen::Vector3d(n.x, n.y, n.z) * size;
+    for (size_t m = 0; m < modes.size(); ++m)
+      job.writers.emplace_back(&job.out[m].body, refs.size(), origin, size / 65535.0, gray_lo_,
+                               gray_hi_);
+    for (size_t k = 0; k < refs.size(); ++k)
+      by_tile[refs[k].tile].push_back({j, uint32_t(k), refs[k].index});
+    summary.points += refs.size();
+  }
+  // One read of each tile (and of its colors in each mode) for all levels.
+  for (const auto& [tile_id, slots] : by_tile) {
+    const auto tile = tiles_->Get(tile_id);
+    const uint64_t tv = v->tile.count(tile_id) ? v->tile.at(tile_id) : 0;
+    for (size_t m = 0; m < modes.size(); ++m) {
+      const auto colors = Colors(tile_id, modes[m], tv);
+      for (const Slot& s : slots) {
+        LIMNER_CHECK(s.index < tile->size(), "reference past tile " << tile_id);
+        jobs[s.job].writers[m].Put(s.k, *tile, s.index, colors->rgb, colors->image,
+                                   colors->score);
+      }
     }
   }
-  const uint32_t header_u32[3] = {uint32_t(count), colored ? 1u : 0u, kHeaderBytes};
-  std::memcpy(p, "LMN1", 4);
-  std::memcpy(p + 4, header_u32, 12);
-  const double o[4] = {origin.x(), origin.y(), origin.z(), scale};
-  std::memcpy(p + 16, o, 32);
-  std::memcpy(p + 48, &colored, 4);
-  if (options_.compress) {
-    std::string z = options_.compress(b);
-    if (!z.empty() && z.size() * 10 <= b.size() * 9) out->gzip = std::move(z);
+  for (Job& job : jobs) {
+    for (size_t m = 0; m < modes.size(); ++m) {
+      job.writers[m].Header(job.node->num_points);
+      const std::string path = NodeFilePath(job.node->Key(), modes[m], job.version);
+      LIMNER_CHECK(WriteFileReplacing(path, job.out[m].body), "cannot write " << path);
+      ++summary.files;
+      summary.bytes += job.out[m].body.size();
+      std::string().swap(job.out[m].body);
+    }
   }
-  return out;
+  // Older versions (and files of a previous ingest) are of no use any more.
+  for (const auto& e : fs::directory_iterator(dir_ + "/nodes", ec)) {
+    const std::string name = e.path().filename().string();
+    const bool node_file = name.size() > 4 && name.compare(name.size() - 4, 4, kNodeFileSuffix) == 0;
+    if (node_file && !current.count(name) && fs::remove(e.path(), ec)) ++summary.removed;
+  }
+  WriteGray();
+  summary.seconds =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  return summary;
+}
+
+NodeFilesSummary BuildNodeFiles(const std::string& store_dir, const std::vector<MergeMode>& modes) {
+  TileServerOptions options;
+  options.node_cache_bytes = 1 << 20;  // nothing is served from this one
+  return TileServer(store_dir, options).WriteNodeFiles(modes);
 }
 
 std::shared_ptr<const EncodedNode> TileServer::Node(const std::string& key, MergeMode mode) {
@@ -443,7 +660,27 @@ std::shared_ptr<const EncodedNode> TileServer::Node(const std::string& key, Merg
     ++stats_.misses;
   }
   // Encoded outside the lock: concurrent misses of one node may both encode.
-  auto node = Encode(*n, mode, *v);
+  std::shared_ptr<const EncodedNode> node;
+  if (IsCoarse(*n)) {
+    std::string body = ReadNodeFile(NodeFilePath(key, mode, version), n->num_points);
+    if (!body.empty()) {
+      auto e = std::make_shared<EncodedNode>();
+      e->key = key;
+      e->version = version;
+      e->etag = Etag(version, mode);
+      e->points = n->num_points;
+      e->body = std::move(body);
+      e->from_file = true;
+      Finalize(e.get());
+      node = e;
+      ++node_file_hits_;
+    } else {
+      node = Encode(*n, mode, *v);
+      WriteNodeFile(key, mode, *node);
+    }
+  } else {
+    node = Encode(*n, mode, *v);
+  }
   std::lock_guard<std::mutex> lock(cache_mutex_);
   auto& slot = cache_[cache_key];
   if (slot) cache_bytes_ -= slot->node->bytes();

@@ -21,8 +21,18 @@
 //       u32[n]   source_index
 // Each array starts at a multiple of 4 bytes (zero padding), so a browser
 // can view it as a typed array without copying.
+//
+// Coarse nodes (depth < tile depth) span many tiles: the root of a 100 M
+// point map references points in every tile, far too many reads for a first
+// frame. BuildNodeFiles (run after every merge) encodes them all in one pass
+// over the tiles into DIR/nodes/<key>.<mode>.<version>.lmn; a server serves
+// a coarse node from its file when one exists for the current version, and
+// otherwise encodes it and writes the file. The version in the name is the
+// one computed before the colors were read, so a file never holds colors
+// older than its name says.
 #pragma once
 
+#include <atomic>
 #include <cstdint>
 #include <functional>
 #include <memory>
@@ -59,8 +69,27 @@ struct EncodedNode {
   std::string body;     // the format above
   std::string gzip;     // empty when compression does not pay
   uint32_t points = 0;
+  bool from_file = false;  // read from a node file (BuildNodeFiles), not encoded from tiles
   size_t bytes() const { return body.size() + gzip.size() + key.size() + 128; }
 };
+
+struct NodeFilesSummary {
+  size_t nodes = 0;    // coarse nodes
+  size_t files = 0;    // written now (nodes x modes, minus those already current)
+  size_t removed = 0;  // files of older versions
+  uint64_t points = 0;
+  uint64_t bytes = 0;  // of the files written
+  double seconds = 0;
+};
+
+// Writes the node files of every coarse node of the store in DIR in each
+// mode, reading each tile once, and removes files of older versions. Safe
+// while a daemon serves the store (files are renamed into place). Memory:
+// the coarse nodes' encodings (16 B per point per mode) plus the tile cache.
+NodeFilesSummary BuildNodeFiles(const std::string& store_dir,
+                                const std::vector<MergeMode>& modes = {MergeMode::kReliability,
+                                                                       MergeMode::kFirst,
+                                                                       MergeMode::kMean});
 
 // Thread-safe: many HTTP threads call Hierarchy and Node at once.
 class TileServer {
@@ -94,6 +123,11 @@ class TileServer {
   };
   Stats stats() const;
 
+  // See BuildNodeFiles.
+  NodeFilesSummary WriteNodeFiles(const std::vector<MergeMode>& modes);
+  // Coarse nodes served from node files since this server opened.
+  uint64_t node_file_hits() const { return node_file_hits_.load(); }
+
  private:
   struct Versions;      // colors versions per tile and coarse node
   struct TileColors;    // one tile's colors in one mode, ready to copy
@@ -103,6 +137,15 @@ class TileServer {
                                             const Versions& versions);
   std::shared_ptr<const TileColors> Colors(uint32_t tile, MergeMode mode, uint64_t version);
   std::string VersionOf(const LodNode& node, const Versions& v) const;
+  std::string NodeFilePath(const std::string& key, MergeMode mode,
+                           const std::string& version) const;
+  // The node file's body when it exists and is well formed, else "".
+  std::string ReadNodeFile(const std::string& path, uint32_t points) const;
+  void WriteNodeFile(const std::string& key, MergeMode mode, const EncodedNode& node);
+  void Finalize(EncodedNode* node) const;  // gzip when it pays
+  bool IsCoarse(const LodNode& node) const;
+  // nodes/gray.txt: the gray range of this ingest, for the next server.
+  void WriteGray() const;
 
   std::string dir_;
   TileServerOptions options_;
@@ -112,6 +155,10 @@ class TileServer {
   std::unique_ptr<CandidateStore> candidates_;
   std::unique_ptr<LodHierarchy> lod_;
   float gray_lo_ = 0, gray_hi_ = 1;  // intensity range mapped to gray
+  bool gray_known_ = false;  // read from nodes/gray.txt
+  std::atomic<uint64_t> node_file_hits_{0};
+  std::mutex files_mutex_;
+  std::unordered_map<std::string, std::string> written_;  // key|mode -> last file written
 
   std::mutex versions_mutex_;
   std::shared_ptr<const Versions> versions_;

@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <memory>
 #include <sstream>
 #include <vector>
@@ -393,6 +394,7 @@ struct NidContext {
   const NidImagePyramid* pyramid;
   NidSampleOptions sample_options;
   int evaluations = 0;
+  int reused = 0;  // of which answered from a search's memo of visited points
 };
 
 double NidAt(NidContext* ctx, const NidSamples& s, const Pose& T, int level) {
@@ -495,12 +497,28 @@ Pose NidSearch(NidContext* ctx, const SampleSet& s, const Pose& T0, const NidSea
     for (int k = 3; k < 6; ++k) xi[k] = x[k] * st.unit_m;
     return Apply(xi, T0);
   };
+  // The pattern search revisits points (the reverse of an accepted step,
+  // the neighbours of a base explored before a failed pattern move): those
+  // are looked up, not re-evaluated. Only bit-identical parameters match, so
+  // the values are exactly those of an evaluation, and a lookup still counts
+  // against the budget, so the search takes the same path as without it.
+  std::vector<std::pair<Eigen::Matrix<double, 6, 1>, double>> seen;
+  seen.reserve(st.max_evaluations + 16);
   auto eval = [&](const Eigen::Matrix<double, 6, 1>& x) {
     const Pose T = pose_of(x);
     if (st.start && (RotationDeg(T, *st.start) > st.max_rot_deg ||
                      CentreDistance(T, *st.start) > st.max_centre_m))
       return std::numeric_limits<double>::infinity();
-    return NidAt(ctx, s, T, st.level);
+    for (const auto& e : seen) {
+      if (std::memcmp(e.first.data(), x.data(), sizeof(double) * 6) == 0) {
+        ++ctx->evaluations;
+        ++ctx->reused;
+        return e.second;
+      }
+    }
+    const double v = NidAt(ctx, s, T, st.level);
+    seen.emplace_back(x, v);
+    return v;
   };
   Eigen::Matrix<double, 6, 1> base = Eigen::Matrix<double, 6, 1>::Zero();
   double f_base = eval(base);
@@ -812,6 +830,7 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
   }
   result.time_nid_ms += MsSince(t_nid_fine);
   result.nid_evaluations = ctx.evaluations;
+  result.nid_reused = ctx.reused;
 
   update_edges(T);
   const EdgeSet& e_final = edges;

@@ -87,6 +87,7 @@ struct AlignResult {
   int seeds_tried = 0;
   double nid_before = 1, nid_after = 1;  // photometric score at start and end (lower is better)
   int nid_samples = 0, nid_evaluations = 0;
+  int nid_reused = 0;  // of the evaluations, revisits answered from the search's memo
   // The pose after each stage ("search", "edges", "nid", ...), for diagnosis.
   std::vector<std::pair<std::string, Rigid3d>> stage_poses;
   double time_ms = 0;

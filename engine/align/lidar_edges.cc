@@ -4,6 +4,7 @@
 #include <cmath>
 #include <limits>
 
+#include "engine/align/project_block.h"
 #include "engine/core/check.h"
 
 namespace limner {
@@ -61,13 +62,21 @@ void ExtractLidarEdges(const Scene& scene, const Camera& camera,
   // 1. Project.
   std::vector<Projected> pts;
   pts.reserve(scene.size() / 2);
-  for (size_t i = 0; i < scene.size(); ++i) {
-    const Eigen::Vector3f pc = R * scene.positions[i] + t;
-    float uv[2];
-    if (!camera.Project(pc.data(), uv)) continue;
-    if (!(uv[0] >= 0 && uv[1] >= 0 && uv[0] <= W - 1 && uv[1] <= H - 1)) continue;
-    const float r = std::min<float>(o.max_splat_cells, splat_k * scene.spacing[i] / pc.z());
-    pts.push_back({uv[0], uv[1], pc.z(), static_cast<uint32_t>(i), static_cast<int16_t>(r)});
+  // Blocks of branch-free projection (every scene point, at every call),
+  // then the kept ones in scene order.
+  const align_internal::BlockProjector projector(
+      camera, R, t, 0.0f, 0.0f, static_cast<float>(W - 1), static_cast<float>(H - 1));
+  align_internal::ProjectedPoints block;
+  for (size_t base = 0; base < scene.size(); base += align_internal::kProjectBlock) {
+    const size_t n = std::min(align_internal::kProjectBlock, scene.size() - base);
+    projector.Project(scene.positions, base, n, &block);
+    for (size_t j = 0; j < n; ++j) {
+      if (!block.keep[j]) continue;
+      const size_t i = base + j;
+      const float z = block.z[j];
+      const float r = std::min<float>(o.max_splat_cells, splat_k * scene.spacing[i] / z);
+      pts.push_back({block.u[j], block.v[j], z, static_cast<uint32_t>(i), static_cast<int16_t>(r)});
+    }
   }
 
   // 2. Z-buffer with the index of the nearest point per cell.
@@ -208,6 +217,29 @@ void ExtractLidarEdges(const Scene& scene, const Camera& camera,
           static_cast<size_t>(p.v * inv_cell) * cols + static_cast<size_t>(p.u * inv_cell);
       if (own[c] == visible[j]) own_j[c] = static_cast<int32_t>(j);
     }
+    // The window sums read the own-cell points' depth, position and
+    // intensity from one padded copy of the grid (empty and outside cells at
+    // infinite depth, which fails the same-surface test), not through
+    // own -> pts -> scene: the same values and tests without the dependent
+    // random loads and bounds checks of ~100 cells per point.
+    struct OwnCell {
+      float z;
+      Eigen::Vector3f position;
+      float intensity;
+    };
+    const int pad = k;
+    const int pcols = cols + 2 * pad, prows = rows + 2 * pad;
+    std::vector<OwnCell> grid(static_cast<size_t>(pcols) * prows,
+                              OwnCell{kInf, Eigen::Vector3f::Zero(), 0.0f});
+    for (int y = 0; y < rows; ++y)
+      for (int x = 0; x < cols; ++x) {
+        const uint32_t q = own[static_cast<size_t>(y) * cols + x];
+        if (q == UINT32_MAX) continue;
+        OwnCell& g = grid[static_cast<size_t>(y + pad) * pcols + x + pad];
+        g.z = pts[q].z;
+        g.position = scene.positions[pts[q].index];
+        g.intensity = scene.intensity[pts[q].index];
+      }
     for (uint32_t j = 0; j < visible.size(); ++j) {
       const Projected& p = pts[visible[j]];
       if (p.u < border || p.v < border || p.u > max_u || p.v > max_v) continue;
@@ -225,12 +257,10 @@ void ExtractLidarEdges(const Scene& scene, const Camera& camera,
           for (int st = 1; st <= k; ++st)
             for (int w = -1; w <= 1; ++w) {
               const int x = cx + (ax == 0 ? sign * st : w), y = cy + (ax == 0 ? w : sign * st);
-              if (x < 0 || y < 0 || x >= cols || y >= rows) continue;
-              const uint32_t q = own[static_cast<size_t>(y) * cols + x];
-              if (q == UINT32_MAX) continue;
-              if (std::fabs(pts[q].z - p.z) > same_tol) continue;
-              if ((scene.positions[pts[q].index] - P).squaredNorm() > reach * reach) continue;
-              sum[side] += scene.intensity[pts[q].index];
+              const OwnCell& g = grid[static_cast<size_t>(y + pad) * pcols + x + pad];
+              if (std::fabs(g.z - p.z) > same_tol) continue;
+              if ((g.position - P).squaredNorm() > reach * reach) continue;
+              sum[side] += g.intensity;
               ++cnt[side];
             }
         }

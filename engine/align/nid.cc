@@ -7,6 +7,7 @@
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "engine/align/project_block.h"
 #include "engine/core/check.h"
 
 namespace limner {
@@ -86,16 +87,22 @@ void CollectNidSamples(const Scene& scene, const Camera& camera, const Eigen::Ma
   };
   std::vector<P> pts;
   pts.reserve(scene.size() / 2);
-  for (size_t i = 0; i < scene.size(); ++i) {
-    const Eigen::Vector3f pc = R * scene.positions[i] + t;
-    float uv[2];
-    if (!camera.Project(pc.data(), uv)) continue;
-    if (!(uv[0] >= o.border_px && uv[1] >= o.border_px && uv[0] <= W - 1 - o.border_px &&
-          uv[1] <= H - 1 - o.border_px))
-      continue;
-    const int r =
-        static_cast<int>(std::min<float>(o.max_splat_cells, splat_k * scene.spacing[i] / pc.z()));
-    pts.push_back({uv[0], uv[1], pc.z(), static_cast<uint32_t>(i), r});
+  // Blocked, vectorized projection (see project_block.h), kept points in
+  // scene order.
+  const align_internal::BlockProjector projector(camera, R, t, o.border_px, o.border_px,
+                                                 W - 1 - o.border_px, H - 1 - o.border_px);
+  align_internal::ProjectedPoints block;
+  for (size_t base = 0; base < scene.size(); base += align_internal::kProjectBlock) {
+    const size_t n = std::min(align_internal::kProjectBlock, scene.size() - base);
+    projector.Project(scene.positions, base, n, &block);
+    for (size_t j = 0; j < n; ++j) {
+      if (!block.keep[j]) continue;
+      const size_t i = base + j;
+      const float z = block.z[j];
+      const int r =
+          static_cast<int>(std::min<float>(o.max_splat_cells, splat_k * scene.spacing[i] / z));
+      pts.push_back({block.u[j], block.v[j], z, static_cast<uint32_t>(i), r});
+    }
   }
   std::vector<float> depth(static_cast<size_t>(cols) * rows,
                            std::numeric_limits<float>::infinity());

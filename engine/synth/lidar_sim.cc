@@ -60,11 +60,81 @@ void LidarSimulator::set_stride(double stride) {
   kept_beams_ = j;
 }
 
+void LidarSimulator::set_densify(int k) {
+  LIMNER_CHECK(k >= 1 && k <= 1000, "LiDAR densify must be in [1, 1000], got " << k);
+  densify_ = k;
+}
+
 uint64_t LidarSimulator::BeamIndex(uint64_t j) const {
   const uint64_t a = WindowStart(j), b = WindowStart(j + 1);
   const uint64_t len = b > a ? b - a : 1;
   const uint64_t pick = static_cast<uint64_t>(ToUnit(HashKey(key_, j, 11)) * len);
   return a + std::min(pick, len - 1);
+}
+
+void LidarSimulator::AppendJittered(const Hit& hit, const Eigen::Vector3d& origin,
+                                    const Eigen::Vector3d& dir, double t, uint64_t i, int k,
+                                    LidarPoints* out) const {
+  const uint64_t key = HashKey(key_, i, 1000 + static_cast<uint64_t>(k));
+  // Uniform in a disc of the beam footprint (~0.2 deg: the firing step) in
+  // the surface's tangent plane, so the extra samples fill the gaps between
+  // beams instead of piling up on the return.
+  const Eigen::Vector3d& n = hit.normal;
+  const Eigen::Vector3d t1 =
+      (std::abs(n.z()) < 0.9 ? n.cross(Eigen::Vector3d::UnitZ()) : n.cross(Eigen::Vector3d::UnitX()))
+          .normalized();
+  const Eigen::Vector3d t2 = n.cross(t1);
+  const double radius = std::max(0.005, hit.t * 0.0035);
+  const double rho = radius * std::sqrt(ToUnit(SplitMix64(key ^ 0x51ull)));
+  const double phi = 2 * M_PI * ToUnit(SplitMix64(key ^ 0x52ull));
+  Hit h = hit;
+  // A sample that would leave its primitive (past a box edge, a pole's end)
+  // is pulled back towards the return: a map must not grow fringes in the air.
+  for (double f = 1.0; f > 0.1; f *= 0.5) {
+    Eigen::Vector3d q = hit.point + f * rho * (std::cos(phi) * t1 + std::sin(phi) * t2);
+    if (hit.prim >= 0) {
+      const Primitive& p = scene_.prims[hit.prim];
+      if (p.shape == Shape::kCylinder && hit.face == 0) {  // side: back onto the radius
+        Eigen::Vector2d r(q.x() - p.center.x(), q.y() - p.center.y());
+        if (r.norm() > 1e-9) r /= r.norm();
+        q.x() = p.center.x() + p.radius * r.x();
+        q.y() = p.center.y() + p.radius * r.y();
+        h.normal = Eigen::Vector3d(r.x(), r.y(), 0);
+      } else if (p.shape == Shape::kSphere) {
+        const Eigen::Vector3d r = q - p.center;
+        if (r.norm() > 1e-9) {
+          h.normal = r / r.norm();
+          q = p.center + p.radius * h.normal;
+        }
+      }
+      const Eigen::Vector3d eps = Eigen::Vector3d::Constant(1e-6);
+      if ((q.array() < (p.lo - eps).array()).any() || (q.array() > (p.hi + eps).array()).any()) {
+        h.normal = hit.normal;
+        if (f > 0.2) continue;
+        q = hit.point;
+      }
+    }
+    h.point = q;
+    break;
+  }
+  const double range = (h.point - origin).norm();
+  const Eigen::Vector3d ray = (h.point - origin) / std::max(range, 1e-9);
+  const Eigen::Vector3d p = h.point + range_noise_m_ * HashGaussian(key ^ 0x1234567ull) * ray;
+  out->positions.push_back(RoundToFloat(p));
+  const SurfaceSample s = Shade(scene_, h);
+  const double cos_inc = std::abs(dir.dot(hit.normal));
+  const double lum = Luminance(s.rgb) / 255.0;
+  const double falloff = 1.0 - 0.3 * std::min(1.0, range / spec_.max_range_m);
+  const double intensity =
+      255.0 * (0.6 * lum + 0.4 * s.reflectivity) * (0.35 + 0.65 * cos_inc) * falloff +
+      4.0 * HashGaussian(key ^ 0xABCDEFull);
+  out->intensity.push_back(static_cast<float>(std::clamp(intensity, 0.0, 255.0)));
+  out->timestamp.push_back(t);
+  Rgb rgb;
+  for (int c = 0; c < 3; ++c) {
+    rgb[c] = static_cast<uint8_t>(std::clamp(std::lround(s.rgb[c]), 0L, 255L));
+  }
+  out->true_rgb.push_back(rgb);
 }
 
 template <bool kFull>
@@ -118,8 +188,9 @@ uint64_t LidarSimulator::Run(uint64_t j0, uint64_t j1, LidarPoints* out) const {
       rgb[c] = static_cast<uint8_t>(std::clamp(std::lround(s.rgb[c]), 0L, 255L));
     }
     out->true_rgb.push_back(rgb);
+    for (int k = 1; k < densify_; ++k) AppendJittered(hit, pose.translation, dir, t, i, k, out);
   }
-  return returns;
+  return returns * static_cast<uint64_t>(densify_);
 }
 
 uint64_t LidarSimulator::CountReturns(uint64_t j0, uint64_t j1) const {

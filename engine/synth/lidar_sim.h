@@ -53,6 +53,14 @@ class LidarSimulator {
   // Keep one beam per window of `stride` (>= 1) consecutive beams.
   void set_stride(double stride);
   double stride() const { return stride_; }
+  // Emit k (>= 1) samples per return: the return itself and k-1 jittered
+  // over the beam's footprint on the hit surface, each shaded there (`limner
+  // synth --densify K`). Ray casting dominates the simulation, so this makes
+  // a K-times denser map of the same surfaces for about the cost of one.
+  // Counts (CountReturns, the plan) include the extra samples; the k samples
+  // of one return are consecutive. k = 1 is the plain simulation, bit for bit.
+  void set_densify(int k);
+  int densify() const { return densify_; }
   // Number of kept beams (returns or not): kept beam j, j in [0, kept_beams()).
   uint64_t kept_beams() const { return kept_beams_; }
 
@@ -62,6 +70,9 @@ class LidarSimulator {
   void Simulate(uint64_t j0, uint64_t j1, LidarPoints* out) const;
 
  private:
+  // One jittered sample around the return `hit` of beam i (k-th extra).
+  void AppendJittered(const Hit& hit, const Eigen::Vector3d& origin, const Eigen::Vector3d& dir,
+                      double t, uint64_t i, int k, LidarPoints* out) const;
   template <bool kFull>
   uint64_t Run(uint64_t j0, uint64_t j1, LidarPoints* out) const;
   uint64_t WindowStart(uint64_t j) const;
@@ -74,6 +85,7 @@ class LidarSimulator {
   uint64_t key_;
   uint64_t total_beams_ = 0;
   double stride_ = 1.0;
+  int densify_ = 1;
   uint64_t kept_beams_ = 0;
   std::vector<Eigen::Vector2d> beam_cos_sin_;  // (cos, sin) of each beam's elevation
 };

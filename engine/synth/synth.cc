@@ -106,6 +106,7 @@ LidarPlan PlanLidar(const Scene& scene, const SynthOptions& o, const LidarSpec& 
   for (int attempt = 0; attempt < 12; ++attempt) {
     RigPath rig(o.path_length_m, plan.duration, o.seed);
     LidarSimulator lidar(scene, rig, spec, o.range_noise_m, o.seed);
+    lidar.set_densify(o.densify);
     const double total = static_cast<double>(lidar.total_beams());
     if (target_beams < 0) {
       // Pilot: ~200k beams spread over the whole path give the return rate.
@@ -146,6 +147,7 @@ void SynthOptions::Validate() const {
   CheckRange("noise_sigma", noise_sigma, 0.0, 100.0);
   CheckRange("range_noise_m", range_noise_m, 0.0, 1.0);
   CheckRange("threads", threads, 0, 1024);
+  CheckRange("densify", densify, 1, 1000);
 }
 
 SynthSummary WriteSynthBundle(const std::string& out_dir, const SynthOptions& o) {
@@ -182,6 +184,7 @@ SynthSummary WriteSynthBundle(const std::string& out_dir, const SynthOptions& o)
     std::ostringstream msg;
     msg << "building a " << o.path_length_m << " m street, " << o.images << " images of " << o.width
         << "x" << o.height << ", >= " << o.points << " points, " << threads << " threads";
+    if (o.densify > 1) msg << ", " << o.densify << " samples per return";
     progress.Line(msg.str());
   }
   const Scene scene = BuildStreetScene(o.path_length_m, o.seed);
@@ -196,6 +199,7 @@ SynthSummary WriteSynthBundle(const std::string& out_dir, const SynthOptions& o)
   }
   const RigPath rig(o.path_length_m, plan.duration, o.seed);
   LidarSimulator lidar(scene, rig, spec, o.range_noise_m, o.seed);
+  lidar.set_densify(o.densify);
   lidar.set_stride(plan.stride);
 
   // Camera, poses and exposures.
@@ -287,7 +291,14 @@ SynthSummary WriteSynthBundle(const std::string& out_dir, const SynthOptions& o)
         const uint64_t j0 = (first + k) * kChunkBeams;
         lidar.Simulate(j0, std::min(kept, j0 + kChunkBeams), &c.points);
         c.visible.resize(c.points.size());
+        const size_t group = static_cast<size_t>(o.densify);
         for (size_t p = 0; p < c.points.size(); ++p) {
+          // A jittered sample lies within a beam footprint of its return
+          // (the group's first point): it sees what the return sees.
+          if (p % group != 0) {
+            c.visible[p] = c.visible[p - p % group];
+            continue;
+          }
           c.visible[p] = o.ground_truth_visibility ? visibility.Count(c.points.positions[p]) : 255;
         }
       });

@@ -20,6 +20,10 @@ struct SynthOptions {
   double exposure_spread = 0.10;        // per-image gain in [1-s, 1+s]
   double noise_sigma = 2.0;             // image noise, 0-255 units
   double range_noise_m = 0.01;          // LiDAR range noise (1 sigma)
+  // Samples per LiDAR return (lidar_sim.h): > 1 makes big maps fast (the
+  // ray casting, not the points, costs the time). Jittered samples share
+  // their return's visible-image count in colors.ply.
+  int densify = 1;
   bool ground_truth_visibility = true;  // per-point visible-image count in colors.ply
   int threads = 0;                      // 0 = all cores
   bool progress = true;                 // progress lines on stderr

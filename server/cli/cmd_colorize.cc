@@ -198,9 +198,11 @@ void RunColorize(const ColorizeArgs& args) {
         for (size_t i = begin; i < end; ++i) {
           const BundleImage& entry = bundle.images[i];
           if (!resumed[i]) {
-            CandidateList candidates;
-            images[i] = session.RunImage(entry, bundle.cameras.at(entry.camera), i, &candidates);
-            storage::WriteCandidateSpill(spill(i), images[i], candidates);
+            // Streamed: a job holds one image strip's candidates, not the
+            // image's (a fifth of a 100 M-point map).
+            storage::CandidateSpillWriter writer(spill(i));
+            images[i] = session.RunImage(entry, bundle.cameras.at(entry.camera), i, writer.sink());
+            writer.Commit(images[i]);
           }
           std::lock_guard<std::mutex> lock(progress_mutex);
           ++done;

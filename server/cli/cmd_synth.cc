@@ -27,6 +27,8 @@ void AddSynthCommand(CLI::App& app) {
   cmd->add_option("--exposure-spread", o->exposure_spread, "per-image gain spread (0.1 = +-10%)");
   cmd->add_option("--noise", o->noise_sigma, "image noise sigma (0-255 units)");
   cmd->add_option("--range-noise", o->range_noise_m, "LiDAR range noise sigma in metres");
+  cmd->add_option("--densify", o->densify,
+                  "samples per LiDAR return, jittered over the beam footprint (fast big maps)");
   cmd->add_option("--threads", o->threads, "worker threads (default: all cores)");
   cmd->add_flag("--quiet", *quiet, "no progress on stderr");
   cmd->callback([out, o, quiet] {

@@ -119,6 +119,12 @@ void AddSystemRoutes(Router& router, DaemonContext& ctx) {
         {"limnerd_jobs{state=\"failed\"}", double(c.failed)},
         {"limnerd_points_colored", double(ctx.store->PointsColored())},
         {"limnerd_sessions", double(ctx.store->SessionNames().size())}};
+    const storage::SessionStore::CacheTotals cache = ctx.store->TileCacheTotals();
+    gauges.push_back({"limnerd_tile_cache_hits", double(cache.hits)});
+    gauges.push_back({"limnerd_tile_cache_misses", double(cache.misses)});
+    gauges.push_back({"limnerd_tile_cache_evictions", double(cache.evictions)});
+    gauges.push_back({"limnerd_tile_cache_bytes", double(cache.bytes)});
+    gauges.push_back({"limnerd_tile_cache_capacity_bytes", double(cache.capacity_bytes)});
     res.status = 200;
     res.set_content(ctx.metrics->Render(gauges), "text/plain; version=0.0.4");
   };

@@ -266,6 +266,9 @@ void AddTileRoutes(Router& router, DaemonContext& ctx) {
                    !node->gzip.empty() && AcceptsGzip(req) && !req.has_header("Range");
                if (gzip) res.set_header("Content-Encoding", "gzip");
                res.set_header("X-Node-Points", std::to_string(node->points));
+               // Where the bytes came from: "file" (built at merge), "encoded"
+               // (from the tiles, on this request or an earlier one).
+               res.set_header("X-Node-Source", node->from_file ? "file" : "encoded");
                SendShared(res, node, gzip);
              });
 

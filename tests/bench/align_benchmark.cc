@@ -62,6 +62,8 @@ void BM_AlignImage(benchmark::State& state) {
   state.counters["trans_err_m"] =
       (r.world_from_camera.translation - s.world_from_camera.translation).norm();
   state.counters["reproj_px"] = r.reprojection_error_px;
+  state.counters["nid_evals"] = r.nid_evaluations;
+  state.counters["nid_reused"] = r.nid_reused;
 }
 BENCHMARK(BM_AlignImage)->Unit(benchmark::kMillisecond)->Iterations(3);
 

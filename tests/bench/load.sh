@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
-# Load test for limnerd (not run by tests/run.sh): 8 concurrent uploads of a
-# 2M-point map while 200 concurrent clients issue GETs; prints upload times
-# and GET latency percentiles (p50/p99). Usage:
+# Load test for limnerd (not run by tests/run.sh): a processed session, then
+# 8 concurrent uploads of a 2M-point map while 200 concurrent clients GET its
+# LOD tiles (hierarchy and nodes), the provenance of random points, and the
+# session list / metrics; prints upload times and GET latency percentiles
+# (p50/p99), per kind and overall. Usage:
 #   LIMNER_BIN=build/bin tests/bench/load.sh [OUT_DIR]
 set -euo pipefail
 LIMNER_BIN="${LIMNER_BIN:-$(cd "$(dirname "$0")/../.." && pwd)/build/bin}"
@@ -19,22 +21,39 @@ rm -rf "$OUT/data"
 PID=$!
 trap 'kill $PID 2>/dev/null || true' EXIT
 for _ in $(seq 1 100); do curl -sf "$URL/healthz" >/dev/null && break; sleep 0.1; done
-SID=$("$LIMNER_BIN/limner" upload "$OUT/bundle" --server "$URL" 2>/dev/null | tail -1)
+SID=$("$LIMNER_BIN/limner" upload "$OUT/bundle" --server "$URL" --process --no-refine 2>/dev/null |
+  tail -1)
+"$LIMNER_BIN/limner" wait "$SID" --server "$URL" --timeout 600 >/dev/null 2>&1
+curl -sf "$URL/api/v1/sessions/$SID/tiles/hierarchy.json" >"$OUT/hierarchy.json"
 
-$PY - "$URL" "$SID" "$LIMNER_BIN/limner" "$OUT/bundle" <<'PY'
-import subprocess, sys, threading, time, urllib.request
-url, sid, limner, bundle = sys.argv[1:5]
+$PY - "$URL" "$SID" "$LIMNER_BIN/limner" "$OUT/bundle" "$OUT/hierarchy.json" <<'PY'
+import json, random, subprocess, sys, threading, time, urllib.request
+url, sid, limner, bundle, hierarchy = sys.argv[1:6]
+h = json.load(open(hierarchy))
+nodes = [n['key'] for n in h['nodes']]
+points = h.get('points', 2000000)
+api = f'/api/v1/sessions/{sid}'
 stop = threading.Event()
-lat, errors = [], [0]
+lat, errors = {}, [0]
 lock = threading.Lock()
 def getter(i):
-    paths = ['/healthz', '/api/v1/sessions', f'/api/v1/sessions/{sid}', '/metrics']
+    rng = random.Random(i)
+    kinds = ['node', 'node', 'provenance', 'other']
     k = 0
     while not stop.is_set():
+        kind = kinds[(i + k) % len(kinds)]
+        if kind == 'node':
+            mode = rng.choice(['reliability', 'first', 'mean'])
+            path = f'{api}/tiles/nodes/{rng.choice(nodes)}.bin?mode={mode}'
+        elif kind == 'provenance':
+            path = f'{api}/points/{rng.randrange(points)}/provenance'
+        else:
+            path = rng.choice(['/healthz', '/api/v1/sessions', api, f'{api}/tiles/hierarchy.json',
+                               '/metrics'])
         t0 = time.perf_counter()
         try:
-            urllib.request.urlopen(url + paths[(i + k) % len(paths)], timeout=30).read()
-            with lock: lat.append(time.perf_counter() - t0)
+            urllib.request.urlopen(url + path, timeout=30).read()
+            with lock: lat.setdefault(kind, []).append(time.perf_counter() - t0)
         except Exception:
             with lock: errors[0] += 1
         k += 1
@@ -52,10 +71,13 @@ for t in ups: t.join()
 wall = time.perf_counter() - t0
 stop.set()
 for t in getters: t.join()
-lat.sort()
-q = lambda p: lat[min(len(lat) - 1, int(p * len(lat)))] * 1000
+def q(v, p): return v[min(len(v) - 1, int(p * len(v)))] * 1000
 print(f'uploads: 8 x 2M points in {wall:.1f} s wall, each {min(r[1] for r in results):.1f}-'
       f'{max(r[1] for r in results):.1f} s, failures {sum(r[0] != 0 for r in results)}')
-print(f'GETs during uploads: {len(lat)} ok, {errors[0]} errors, p50 {q(0.5):.1f} ms, '
-      f'p99 {q(0.99):.1f} ms, max {lat[-1] * 1000:.1f} ms')
+everything = sorted(x for v in lat.values() for x in v)
+for kind, v in sorted(lat.items()) + [('all', everything)]:
+    v.sort()
+    print(f'GETs {kind:>10}: {len(v)} ok, p50 {q(v, 0.5):.1f} ms, p99 {q(v, 0.99):.1f} ms, '
+          f'max {v[-1] * 1000:.1f} ms')
+print(f'GET errors: {errors[0]} (200 clients, {len(nodes)} nodes, {points} points)')
 PY

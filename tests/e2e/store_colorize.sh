@@ -39,7 +39,7 @@ grep -q "image jobs computed, 0 resumed" "$OUT/store.log" || fail "first run did
 "$L" colorize "$OUT/bundle" --out "$OUT/killed.ply" --data "$OUT/data2" 2>"$OUT/killed.log" &
 pid=$!
 for _ in $(seq 1 3000); do
-  done_jobs=$(ls "$OUT"/data2/runs/*/img-*.cand 2>/dev/null | wc -l)
+  done_jobs=$( (ls "$OUT"/data2/runs/*/img-*.cand 2>/dev/null || true) | wc -l)
   [ "$done_jobs" -ge 10 ] && break
   kill -0 "$pid" 2>/dev/null || break
   sleep 0.2

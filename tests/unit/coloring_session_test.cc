@@ -8,10 +8,12 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
+#include <fstream>
 #include <random>
 
 #include "engine/core/bundle.h"
@@ -19,6 +21,7 @@
 #include "engine/core/ply_io.h"
 #include "engine/core/point_reader.h"
 #include "engine/exposure.h"
+#include "engine/report.h"
 #include "engine/scoring.h"
 #include "engine/synth/synth.h"
 #include "storage/candidate_spill.h"
@@ -141,6 +144,86 @@ TEST(CandidateSpill, RoundTripsResultAndCandidates) {
   ReadCandidateSpill(path, &only, nullptr);
   EXPECT_EQ(only.candidates, 2u);
   EXPECT_ANY_THROW(ReadCandidateSpill(tmp.path() + "/none.cand", &only, nullptr));
+}
+
+// Runs written one by one (a job's strips) read back as their stable sort by
+// point, whole and in chunks of any size; ties go to the earlier run.
+TEST(CandidateSpill, StreamedRunsReadBackInTheJobsOrder) {
+  TempDir tmp;
+  std::mt19937 rng(7);
+  std::uniform_int_distribution<uint32_t> point(0, 5000);
+  const std::string path = tmp.path() + "/img-1.cand";
+  CandidateSpillWriter writer(path);
+  CandidateList all;
+  size_t runs = 0;
+  for (size_t size : {3000u, 0u, 1u, 17000u, 500u}) {
+    CandidateList run(size);
+    for (Candidate& c : run) c = RandomCandidate(rng, point(rng), 1);
+    std::stable_sort(run.begin(), run.end(),
+                     [](const Candidate& a, const Candidate& b) { return a.point < b.point; });
+    writer.sink()(&run);
+    all.insert(all.end(), run.begin(), run.end());
+    ++runs;
+  }
+  SortCandidateRuns(runs, &all);
+  ImageResult r;
+  r.name = "img_0001.png";
+  r.candidates = all.size() - 1;
+  EXPECT_ANY_THROW(writer.Commit(r));  // the count must match
+  r.candidates = all.size();
+  writer.Commit(r);
+
+  ImageResult back;
+  CandidateList whole;
+  ReadCandidateSpill(path, &back, &whole);
+  EXPECT_EQ(back.candidates, all.size());
+  ASSERT_EQ(whole.size(), all.size());
+  EXPECT_EQ(std::memcmp(whole.data(), all.data(), all.size() * sizeof(Candidate)), 0);
+  for (size_t chunk_size : {1u, 7u, 16384u, 100000u}) {
+    CandidateSpillReader reader(path);
+    EXPECT_EQ(reader.size(), all.size());
+    CandidateList chunk, joined;
+    while (reader.ReadChunk(chunk_size, &chunk)) {
+      EXPECT_LE(chunk.size(), chunk_size);
+      joined.insert(joined.end(), chunk.begin(), chunk.end());
+    }
+    ASSERT_EQ(joined.size(), all.size()) << chunk_size;
+    EXPECT_EQ(std::memcmp(joined.data(), all.data(), all.size() * sizeof(Candidate)), 0);
+  }
+
+  // Truncated anywhere: an error, never a short list.
+  const auto bytes = fs::file_size(path);
+  fs::resize_file(path, bytes - 3);
+  EXPECT_ANY_THROW(ReadCandidateSpill(path, &back, &whole));
+}
+
+// Files of the first format (a daemon's runs from before v2) still read.
+TEST(CandidateSpill, ReadsVersion1Files) {
+  TempDir tmp;
+  ImageResult r;
+  r.name = "img_0002.png";
+  r.candidates = 3;
+  std::mt19937 rng(3);
+  CandidateList c(3);
+  for (uint32_t k = 0; k < 3; ++k) c[k] = RandomCandidate(rng, 10 - k, 2);  // any order
+  const std::string path = tmp.path() + "/img-2.cand";
+  {
+    std::ofstream out(path, std::ios::binary);
+    const std::string j = ImageResultToJson(r);
+    const uint32_t jn = static_cast<uint32_t>(j.size());
+    const uint64_t n = c.size();
+    out.write("LMCAND1\0", 8);
+    out.write(reinterpret_cast<const char*>(&jn), 4);
+    out.write(j.data(), jn);
+    out.write(reinterpret_cast<const char*>(&n), 8);
+    out.write(reinterpret_cast<const char*>(c.data()), n * sizeof(Candidate));
+  }
+  ImageResult back;
+  CandidateList cb;
+  ReadCandidateSpill(path, &back, &cb);
+  EXPECT_EQ(back.name, r.name);
+  ASSERT_EQ(cb.size(), 3u);
+  EXPECT_EQ(std::memcmp(cb.data(), c.data(), 3 * sizeof(Candidate)), 0);
 }
 
 // One small bundle for the comparisons below (made once: synth takes seconds).
@@ -282,6 +365,40 @@ TEST_F(StoreVsMemory, ColoringInStripsGivesTheWholeImageCandidates) {
   EXPECT_GT(total, 20000u);
   EXPECT_GE(same, total - total / 2000);
   EXPECT_LE(flips, total / 2000);
+}
+
+// A job streaming its strips into a spill gives, read back, the very list
+// the job returns in memory (the CLI and the daemon spill that way).
+TEST_F(StoreVsMemory, StreamedJobSpillEqualsTheJobsList) {
+  const Bundle bundle = LoadBundle(dir_->path() + "/bundle");
+  const PointCloud map = ReadMap(bundle.map_path);
+  for (size_t bound : {size_t{0}, size_t{5000}}) {  // one pass; strips
+    ColorizeOptions options;
+    options.refine = false;
+    options.max_scene_points = bound;
+    const PreparedSession session = PrepareSession(map, options);
+    const InMemorySceneSource scenes(session.geometry,
+                                     map.intensity.empty() ? nullptr : &map.intensity);
+    for (size_t i = 0; i < bundle.images.size(); i += 2) {
+      const BundleImage& im = bundle.images[i];
+      CandidateList a;
+      const ImageResult ra = RunImageJob(scenes, im, bundle.cameras.at(im.camera), i, options, &a);
+      const std::string path = dir_->path() + "/streamed.cand";
+      CandidateSpillWriter writer(path);
+      const ImageResult rb =
+          RunImageJob(scenes, im, bundle.cameras.at(im.camera), i, options, writer.sink());
+      writer.Commit(rb);
+      EXPECT_EQ(ra.candidates, a.size());
+      EXPECT_EQ(rb.candidates, a.size());
+      EXPECT_EQ(rb.scene_points, ra.scene_points);
+      ImageResult back;
+      CandidateList b;
+      ReadCandidateSpill(path, &back, &b);
+      ASSERT_EQ(b.size(), a.size()) << "image " << i << " bound " << bound;
+      EXPECT_EQ(std::memcmp(a.data(), b.data(), a.size() * sizeof(Candidate)), 0)
+          << "image " << i << " bound " << bound;
+    }
+  }
 }
 
 TEST_F(StoreVsMemory, MergedTilesReadInEveryModeEqualARemerge) {

@@ -2,7 +2,9 @@
 // one node, positions relative to the node keep UTM-sized coordinates to a
 // fraction of a millimetre, uncolored points come as gray with no image,
 // and a colors update changes the versions (and the bytes) of the nodes
-// over the touched tiles only.
+// over the touched tiles only. Coarse nodes built into node files are the
+// same bytes as encoded on request, served without reading tiles, and
+// replaced when colors change.
 #include "storage/tile_server.h"
 
 #include <gtest/gtest.h>
@@ -185,6 +187,92 @@ TEST(TileServer, ColorsChangeVersionsOfTheNodesOverTouchedTilesOnly) {
   EXPECT_GT(changed, 1u);
   EXPECT_GT(kept, 0u);
   EXPECT_NE(server.HierarchyJson().find(server.NodeVersion(root)), std::string::npos);
+}
+
+size_t CountNodeFiles(const std::string& store_dir) {
+  size_t n = 0;
+  for (const auto& e : fs::directory_iterator(store_dir + "/nodes"))
+    n += e.path().extension() == ".lmn";
+  return n;
+}
+
+TEST(TileServer, NodeFilesHoldTheEncodedCoarseNodesAndFollowColorChanges) {
+  Fixture f;
+  TileStore store(f.store_dir);
+  TileCache cache(store, 64 << 20);
+  CandidateStore cs(store, &cache);
+  CandidateMergeOptions merge;
+  cs.WriteMergeState(merge);
+  LodHierarchy lod(f.store_dir);
+  const std::vector<MergeMode> modes = {MergeMode::kReliability, MergeMode::kFirst,
+                                        MergeMode::kMean};
+  std::vector<std::string> coarse;
+  for (const LodNode& n : lod.nodes())
+    if (n.depth < lod.geometry().tile_depth) coarse.push_back(n.Key());
+  ASSERT_GT(coarse.size(), 1u) << "the fixture must have levels above the tiles";
+
+  const NodeFilesSummary built = BuildNodeFiles(f.store_dir);
+  EXPECT_EQ(built.nodes, coarse.size());
+  EXPECT_EQ(built.files, 3 * coarse.size());
+  EXPECT_EQ(CountNodeFiles(f.store_dir), 3 * coarse.size());
+  EXPECT_TRUE(fs::exists(f.store_dir + "/nodes/gray.txt"));
+  EXPECT_EQ(BuildNodeFiles(f.store_dir).files, 0u) << "nothing changed, nothing rewritten";
+
+  // Reference bytes: encoded from the tiles by a server that finds no files.
+  fs::rename(f.store_dir + "/nodes", f.dir + "/nodes.built");
+  std::map<std::string, std::string> want;
+  {
+    TileServer reference(f.store_dir);
+    for (const std::string& key : coarse)
+      for (MergeMode m : modes) want[key + MergeModeName(m)] = reference.Node(key, m)->body;
+    EXPECT_EQ(reference.node_file_hits(), 0u);
+  }
+  fs::remove_all(f.store_dir + "/nodes");
+  fs::rename(f.dir + "/nodes.built", f.store_dir + "/nodes");
+  TileServer server(f.store_dir);
+  for (const std::string& key : coarse)
+    for (MergeMode m : modes)
+      EXPECT_EQ(server.Node(key, m)->body, want[key + MergeModeName(m)]) << key;
+  EXPECT_EQ(server.node_file_hits(), 3 * coarse.size());
+
+  // Colors arrive in the first tile: the covering coarse nodes get new
+  // versions, their old files no longer match and are not served.
+  const std::string root = coarse.front();
+  const std::string old_version = server.NodeVersion(root);
+  const TileData first = store.ReadTile(store.tiles().front().id);
+  CandidateList list;
+  for (size_t i = 0; i < first.size(); ++i) {
+    Candidate c{};
+    c.point = first.source_index[i];
+    c.image = 2;
+    c.rgb[0] = 30, c.rgb[1] = 220, c.rgb[2] = 90;
+    c.incidence_deg = 10;
+    c.range_m = 5;
+    c.score = 0.25f;
+    list.push_back(c);
+  }
+  cs.AddImage(2, list, merge);
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  const uint64_t hits = server.node_file_hits();
+  const auto fresh = server.Node(root, MergeMode::kReliability);
+  EXPECT_NE(fresh->version, old_version);
+  EXPECT_EQ(server.node_file_hits(), hits) << "a stale file must not be served";
+  EXPECT_GT(Decode(fresh->body).colored, 0u);
+
+  const NodeFilesSummary rebuilt = BuildNodeFiles(f.store_dir);
+  EXPECT_GT(rebuilt.files, 0u);
+  EXPECT_LT(rebuilt.files, 3 * coarse.size()) << "nodes away from the tile keep their files";
+  EXPECT_EQ(rebuilt.removed, rebuilt.files) << "one old file per rewritten one";
+  EXPECT_EQ(CountNodeFiles(f.store_dir), 3 * coarse.size());
+  TileServer reopened(f.store_dir);
+  const auto served = reopened.Node(root, MergeMode::kReliability);
+  EXPECT_EQ(reopened.node_file_hits(), 1u);
+  EXPECT_EQ(served->version, fresh->version);
+  EXPECT_EQ(served->body, fresh->body);
+  const Decoded d = Decode(served->body);
+  std::set<uint32_t> in_first(first.source_index.begin(), first.source_index.end());
+  for (uint32_t i = 0; i < d.n; ++i)
+    if (in_first.count(d.index[i])) EXPECT_EQ(d.rgb[3 * i + 1], 220);
 }
 
 }  // namespace

@@ -565,7 +565,9 @@ TEST(TileStoreCrash, KillDuringIngestThenReopenAndRestart) {
       // Killed: either it had committed, or it says so and refuses to open.
       if (!st.complete) {
         ++killed_incomplete;
-        EXPECT_EQ(st.state, "ingesting");
+        // "empty": killed between creating the catalog and its first commit
+        // (a window a loaded machine hits); nothing was ingested yet.
+        EXPECT_TRUE(st.state == "ingesting" || st.state == "empty") << st.state;
         EXPECT_THROW(TileStore{dir}, Error);
       } else {
         TileStore store(dir);
@@ -577,7 +579,7 @@ TEST(TileStoreCrash, KillDuringIngestThenReopenAndRestart) {
     }
     if (!st.complete) {
       const IngestResult r = IngestMap(tmp / "map.ply", dir, o);
-      EXPECT_TRUE(r.restarted_incomplete);
+      EXPECT_EQ(r.restarted_incomplete, st.state == "ingesting");
       TileStore store(dir);
       ExpectStoreHolds(store, cloud, 1e-4);
       // Nothing of the interrupted run is left over.

@@ -2,7 +2,10 @@
 const API = '/api/v1';
 
 async function json(path) {
-  const res = await fetch(API + path);
+  return parse(await fetch(API + path));
+}
+
+async function parse(res) {
   const body = await res.json().catch(() => null);
   if (!res.ok) {
     const message = body && body.error ? body.error.message : res.statusText;
@@ -18,7 +21,17 @@ export const listSessions = () => json('/sessions').then((b) => b.sessions);
 export const getSession = (sid) => json(`/sessions/${sid}`);
 export const getJobs = (sid) => json(`/sessions/${sid}/jobs`).then((b) => b.jobs);
 export const getImages = (sid) => json(`/sessions/${sid}/images`).then((b) => b.images);
-export const getHierarchy = (sid) => json(`/sessions/${sid}/tiles/hierarchy.json`);
+export function getHierarchy(sid) {
+  // The page's inline script started this request before the bundle ran
+  // (index.html); it is used once, later polls fetch afresh.
+  const pre = window.limnerPrefetch;
+  if (pre && pre.sid === sid && pre.hierarchy) {
+    const response = pre.hierarchy;
+    pre.hierarchy = null;
+    return response.then(parse, () => json(`/sessions/${sid}/tiles/hierarchy.json`));
+  }
+  return json(`/sessions/${sid}/tiles/hierarchy.json`);
+}
 export const getProvenance = (sid, index) => json(`/sessions/${sid}/points/${index}/provenance`);
 
 export function nodeUrl(sid, key, mode, version) {

@@ -4,7 +4,7 @@
 import * as THREE from 'three';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
 import * as api from './api.js';
-import { createSharedUniforms, DISPLAY_MODES, EyeDome } from './materials.js';
+import { createPointMaterial, createSharedUniforms, DISPLAY_MODES, EyeDome } from './materials.js';
 import { PointOctree } from './octree.js';
 import { ProvenancePanel } from './provenance.js';
 import { Measurement } from './measure.js';
@@ -42,6 +42,8 @@ const state = {
   measuring: false,
   sessionTimer: 0,
   firstColoredFrameMs: -1,
+  firstColoredFetched: 0,
+  firstColoredPoints: 0,
 };
 
 const provenance = new ProvenancePanel(() => state.sid);
@@ -71,7 +73,9 @@ new ResizeObserver(resize).observe(canvas);
 // 150 ms, so a slow (software) GL does not hold back the loads.
 function frame(now) {
   const loading = state.octree && state.octree.loading > 0;
-  if (state.dirty && (!loading || now - (state.lastRender || 0) > 150)) {
+  // Until the first colored frame, a node that arrives is drawn at once.
+  const waitingForColor = state.octree && state.firstColoredFrameMs < 0 && (state.renders || 0) < 30;
+  if (state.dirty && (!loading || waitingForColor || now - (state.lastRender || 0) > 150)) {
     state.dirty = false;
     state.lastRender = now;
     render();
@@ -100,11 +104,18 @@ function renderInner() {
       (height * renderer.getPixelRatio()) / (2 * Math.tan(THREE.MathUtils.degToRad(camera.fov) / 2));
     state.octree.update(camera, height);
   }
-  if (state.edl) edl.render(scene, camera);
+  // Nothing to light before the map arrives: a plain clear keeps the
+  // eye-dome shader's compile off the path to the first frame.
+  if (state.edl && state.octree) edl.render(scene, camera);
   else renderer.render(scene, camera);
   updateStats();
-  if (state.firstColoredFrameMs < 0 && state.octree && state.octree.renderedPoints > 0 && anyColoredDrawn())
+  // performance.now() counts from navigation start: the figure of the
+  // "first colored frame" target, with the node requests it took.
+  if (state.firstColoredFrameMs < 0 && state.octree && state.octree.renderedPoints > 0 && anyColoredDrawn()) {
     state.firstColoredFrameMs = performance.now();
+    state.firstColoredFetched = state.octree.fetched;
+    state.firstColoredPoints = state.octree.renderedPoints;
+  }
 }
 
 function anyColoredDrawn() {
@@ -174,6 +185,8 @@ async function pollSession() {
   const sid = state.sid;
   if (!sid) return;
   try {
+    // The map does not wait for the session's status: both at once.
+    const hierarchy = state.octree ? null : loadHierarchy(sid);
     const session = await api.getSession(sid);
     if (sid !== state.sid) return;
     state.session = session;
@@ -192,7 +205,7 @@ async function pollSession() {
         .map((x) => `${x.kind || 'job'} ${x.id}: ${Math.round((x.progress || 0) * 100)} %`);
       if (running.length) $('jobs').textContent += '\n' + running.join('\n');
     }
-    if (!state.octree) await loadHierarchy(sid);
+    if (!state.octree) await hierarchy;
     else await refreshHierarchy(sid);
     refreshSessions();
   } catch (error) {
@@ -429,6 +442,9 @@ window.limnerViewer = {
       renderMs: state.renderMs,
       renders: state.renders,
       firstColoredFrameMs: state.firstColoredFrameMs,
+      firstColoredFetched: state.firstColoredFetched,
+      firstColoredPoints: state.firstColoredPoints,
+      totalPoints: o ? o.points : 0,
       provenance: provenance.state,
       measurement: measurement.distance,
     };
@@ -440,7 +456,26 @@ window.limnerViewer = {
   setColorMode,
 };
 
+// Compiles the point and eye-dome shaders while the hierarchy and the first nodes
+// download, on the GPU process's thread where the browser can
+// (KHR_parallel_shader_compile): with a software GL (SwiftShader) compiling
+// it at the first node costs a few hundred milliseconds of the first frame.
+function warmUpShaders() {
+  const geometry = new THREE.BufferGeometry();
+  geometry.setAttribute('position', new THREE.BufferAttribute(new Uint16Array(3), 3, true));
+  geometry.setAttribute('color', new THREE.BufferAttribute(new Uint8Array(3), 3, true));
+  geometry.setAttribute('imageId', new THREE.BufferAttribute(new Uint16Array(1), 1, false));
+  geometry.setAttribute('score', new THREE.BufferAttribute(new Uint8Array(1), 1, true));
+  // Kept: three.js frees a program with its last material.
+  state.warmMaterial = createPointMaterial(shared, 1);
+  const warm = new THREE.Scene();
+  warm.add(new THREE.Points(geometry, state.warmMaterial));
+  renderer.compileAsync(warm, camera).catch(() => {});
+  renderer.compileAsync(edl.quadScene, edl.quadCamera).catch(() => {});
+}
+
 resize();
+warmUpShaders();
 requestAnimationFrame(frame);
 refreshSessions();
 if (state.sid) openSession(state.sid);

@@ -1,0 +1,128 @@
+// Time to the first colored frame of a session in headless Debian Chromium
+// (SwiftShader WebGL), and the node requests it took:
+//   node first_frame.mjs URL SID OUT_JSON [SCREENSHOT.png]
+// Prints one JSON object (also written to OUT_JSON): first_colored_frame_ms
+// (performance.now() at the frame, i.e. from navigation start),
+// nodes_fetched_at_first_frame, node_requests (counted on the wire, not by
+// the viewer), and after the view settles: nodes_fetched, nodes_drawn,
+// nodes_total, points_drawn, points_total.
+import { mkdtempSync, rmSync, writeFileSync } from "node:fs";
+import { tmpdir } from "node:os";
+import { join } from "node:path";
+import { chromium } from "playwright-core";
+
+const [url, sid, outJson, screenshot] = process.argv.slice(2);
+if (!url || !sid || !outJson) {
+  console.error(
+    "usage: node first_frame.mjs URL SID OUT_JSON [SCREENSHOT.png]",
+  );
+  process.exit(2);
+}
+
+const profile = mkdtempSync(join(tmpdir(), "limner-chromium-"));
+const context = await chromium.launchPersistentContext(profile, {
+  executablePath: "/usr/bin/chromium",
+  headless: true,
+  viewport: { width: 1280, height: 800 },
+  args: [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--use-gl=swiftshader",
+    "--enable-unsafe-swiftshader",
+  ],
+});
+const result = { url: `${url}/?session=${sid}` };
+let code = 0;
+try {
+  const page = await context.newPage();
+  const errors = [];
+  page.on("pageerror", (e) => errors.push(e.message));
+  // Every node request on the wire, with its time after navigation start.
+  const nodeRequests = [];
+  let navStart = 0;
+  page.on("request", (r) => {
+    if (r.url().includes("/tiles/nodes/")) nodeRequests.push(r.url());
+  });
+  let hierarchyBytes = 0;
+  const sources = {}; // X-Node-Source of node responses: file | encoded
+  page.on("response", async (r) => {
+    if (r.url().includes("/tiles/hierarchy.json") && r.status() === 200)
+      hierarchyBytes = Number(r.headers()["content-length"] || 0);
+    if (r.url().includes("/tiles/nodes/")) {
+      const s = r.headers()["x-node-source"] || String(r.status());
+      sources[s] = (sources[s] || 0) + 1;
+    }
+  });
+  navStart = Date.now();
+  await page.goto(result.url);
+  await page.waitForFunction(
+    () => {
+      const s = window.limnerViewer && window.limnerViewer.state;
+      return s && s.firstColoredFrameMs > 0;
+    },
+    null,
+    { timeout: 120000, polling: 50 },
+  );
+  let s = await page.evaluate(() => window.limnerViewer.state);
+  const timing = await page.evaluate(() => {
+    const nav = performance.getEntriesByType("navigation")[0];
+    const res = performance
+      .getEntriesByType("resource")
+      .filter((e) => /hierarchy\.json|\/tiles\/nodes\//.test(e.name))
+      .map((e) => ({
+        name: e.name.replace(/^.*\/tiles\//, ""),
+        start_ms: Math.round(e.startTime),
+        end_ms: Math.round(e.responseEnd),
+        bytes: e.encodedBodySize,
+      }));
+    return {
+      dom_content_loaded_ms: Math.round(nav.domContentLoadedEventEnd),
+      resources: res,
+    };
+  });
+  result.first_colored_frame_ms = Math.round(s.firstColoredFrameMs);
+  result.nodes_fetched_at_first_frame = s.firstColoredFetched;
+  result.points_at_first_frame = s.firstColoredPoints;
+  // Resource timing shares performance.now()'s clock with the frame time.
+  result.node_requests_at_first_frame = timing.resources.filter(
+    (r) => r.name.startsWith("nodes/") && r.start_ms <= s.firstColoredFrameMs,
+  ).length;
+  result.dom_content_loaded_ms = timing.dom_content_loaded_ms;
+  result.first_resources = timing.resources.slice(0, 12);
+  // Then let the view settle: everything the selection wants is loaded.
+  await page.waitForFunction(
+    () => {
+      const v = window.limnerViewer && window.limnerViewer.state;
+      return v && v.idle && v.drawnNodes > 0;
+    },
+    null,
+    { timeout: 300000, polling: 250 },
+  );
+  s = await page.evaluate(() => window.limnerViewer.state);
+  result.settled_ms = Date.now() - navStart;
+  result.nodes_fetched = s.fetched;
+  result.node_requests = nodeRequests.length;
+  result.nodes_drawn = s.drawnNodes;
+  result.nodes_total = s.nodes;
+  result.points_drawn = s.renderedPoints;
+  result.points_total = s.totalPoints;
+  result.hierarchy_bytes = hierarchyBytes;
+  result.node_sources = sources;
+  result.page_errors = errors;
+  if (screenshot) await page.screenshot({ path: screenshot });
+} catch (e) {
+  result.error = String(e && e.message ? e.message : e);
+  code = 1;
+} finally {
+  await context.close();
+  rmSync(profile, { recursive: true, force: true });
+}
+writeFileSync(outJson, JSON.stringify(result, null, 2) + "\n");
+console.log(JSON.stringify(result));
+process.exit(code);
