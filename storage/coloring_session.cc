@@ -197,7 +197,7 @@ PrepareStoreResult PrepareColoringStore(const std::string& map_path, const std::
   no.normals.neighbors = colorize.normals.neighbors;
   no.normals.threads = options.threads;
   TileCache cache(store, TileCache::MegabytesToBytes(options.cache_mb));
-  if (!TileNormalsComplete(store, no)) {
+  if (options.estimate_normals && !TileNormalsComplete(store, no)) {
     say("colorize: estimating normals for " + std::to_string(store.point_count()) + " points");
     const TileNormalResult n = EstimateTileNormals(store, &cache, no);
     r.normal_tiles = n.tiles;

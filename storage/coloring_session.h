@@ -48,6 +48,9 @@ struct PrepareStoreOptions {
   int threads = 0;                              // normals stage; 0 = all cores
   bool progress = false;                        // "colorize: ..." lines on stderr
   std::function<void(const std::string&)> log;  // if set, receives the progress lines instead
+  // false: ingest only (the daemon validates an upload that way and leaves
+  // the normals to the session's first job).
+  bool estimate_normals = true;
 };
 
 struct PrepareStoreResult {

@@ -426,6 +426,7 @@ std::string SessionStore::InstallMap(const std::string& sid, const std::string& 
     PrepareStoreOptions prepare;
     prepare.threads = options_.threads;
     prepare.cache_mb = SessionCacheMb();
+    prepare.estimate_normals = false;  // the first job's: uploads stay I/O-bound
     prepared = PrepareColoringStore(map_path, TileStoreDir(sid),
                                     EngineOptions({}, options_.threads), prepare);
     LIMNER_CHECK(prepared.points > 0, map_path << ": the map holds no points");

@@ -474,7 +474,14 @@ std::shared_ptr<const TileServer::TileColors> TileServer::Colors(uint32_t tile, 
   return c;
 }
 
-bool TileServer::IsCoarse(const LodNode& n) const { return n.depth < lod_->geometry().tile_depth; }
+// Nodes above the tiles span many of them; a node at the tile depth spans
+// one, but encoding it still reads the whole tile (millions of points on a
+// 100 M map) for a sample of a few thousand, and the viewer asks for all of
+// them right after the root. Both kinds get files; deeper nodes are read
+// from their tile on request.
+bool TileServer::IsCoarse(const LodNode& n) const {
+  return n.depth <= lod_->geometry().tile_depth;
+}
 
 std::string TileServer::NodeFilePath(const std::string& key, MergeMode mode,
                                      const std::string& version) const {

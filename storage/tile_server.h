@@ -22,9 +22,9 @@
 // Each array starts at a multiple of 4 bytes (zero padding), so a browser
 // can view it as a typed array without copying.
 //
-// Coarse nodes (depth < tile depth) span many tiles: the root of a 100 M
-// point map references points in every tile, far too many reads for a first
-// frame. BuildNodeFiles (run after every merge) encodes them all in one pass
+// Coarse nodes (depth <= tile depth) span many tiles or sample a whole one:
+// the root of a 100 M point map references points in every tile, far too
+// many reads for a first frame. BuildNodeFiles (run after every merge) encodes them all in one pass
 // over the tiles into DIR/nodes/<key>.<mode>.<version>.lmn; a server serves
 // a coarse node from its file when one exists for the current version, and
 // otherwise encodes it and writes the file. The version in the name is the

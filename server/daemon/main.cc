@@ -263,7 +263,8 @@ int main(int argc, char** argv) {
   app.add_option("--data", flags.data, "data directory (catalog and sessions)");
   app.add_option("--listen", flags.listen, "HOST:PORT to listen on (port 0: any free port)");
   app.add_option("--threads", flags.threads, "job worker threads")->check(CLI::PositiveNumber);
-  app.add_option("--cache-mb", flags.cache_mb, "memory budget for loaded maps and normals");
+  app.add_option("--cache-mb", flags.cache_mb,
+                 "tile-cache budget in MB, shared by the open sessions");
   app.add_option("--token-file", flags.token_file,
                  "file whose first line is the bearer token state-changing requests need");
   app.add_option("--http-threads", flags.http_threads, "HTTP worker threads")

@@ -10,7 +10,8 @@
 # Environment: LIMNER_BIN (default build/bin), POINTS (100000000), DENSIFY
 # (16: samples per LiDAR return, see `limner synth --densify`), IMAGES (8),
 # WORK (/work/bigD/viewer_100m: bundle and data, several GB), CACHE_MB (512),
-# RUNS (3 page loads, each on a freshly started daemon).
+# RUNS (3 page loads, each on a freshly started daemon), SETTLE_MS (120000:
+# how long a load may take to fetch every node it selects).
 # Prints the figures and writes tests/bench/out/viewer_100m.json.
 set -euo pipefail
 ROOT="$(cd "$(dirname "$0")/../.." && pwd)"
@@ -78,9 +79,29 @@ if [ -z "$SID" ]; then
   rm -rf "$DATA"
   start_daemon
   t=$(now)
-  SID=$("$BIN/limner" upload "$BUNDLE" --server "$URL" --process --no-refine 2>"$WORK/upload.err" | tail -1)
+  SID=$("$BIN/limner" upload "$BUNDLE" --server "$URL" --process --no-refine 2>"$WORK/upload.err" | tail -1) || true
+  if ! [[ "$SID" =~ ^[0-9a-f]{16}$ ]]; then
+    # The map PUT ingests and computes normals before it answers; on a
+    # loaded 2-core machine 100 M points take longer than the client's read
+    # timeout (600 s). The daemon carries on: wait for the map, then send
+    # the camera, the images and the process request by hand.
+    SID=$(sed -n 's/^upload: session \([0-9a-f]\{16\}\)$/\1/p' "$WORK/upload.err")
+    [[ "$SID" =~ ^[0-9a-f]{16}$ ]] || { cat "$WORK/upload.err"; exit 1; }
+    echo "upload client gave up ($(tail -1 "$WORK/upload.err")); finishing the upload with curl"
+    API="$URL/api/v1/sessions/$SID"
+    until curl -s "$API" | python3 -c "import json,sys; sys.exit(0 if json.load(sys.stdin)['map'] else 1)"; do
+      kill -0 "$DAEMON_PID" || { echo "limnerd died" >&2; exit 1; }
+      sleep 5
+    done
+    curl -sf -X PUT --data-binary "@$BUNDLE/camera.yaml" "$API/cameras/synth_cam" >/dev/null
+    while read -r name x y z qx qy qz qw _; do
+      [[ "$name" =~ ^# ]] && continue
+      curl -sf -X PUT --data-binary "@$BUNDLE/images/$name" \
+        "$API/images/$name?camera=synth_cam&pose=$x,$y,$z,$qx,$qy,$qz,$qw" >/dev/null
+    done <"$BUNDLE/image_poses.txt"
+    curl -sf -X POST -H 'Content-Type: application/json' -d '{"refine":false}' "$API/process" >/dev/null
+  fi
   UPLOAD_S=$(since "$t")
-  [[ "$SID" =~ ^[0-9a-f]{16}$ ]] || { cat "$WORK/upload.err"; exit 1; }
   "$BIN/limner" wait "$SID" --server "$URL" --timeout 36000 >/dev/null
   PROCESS_S=$(since "$t")
   PROCESS_HWM=$(hwm_kb)
@@ -104,7 +125,7 @@ r = json.load(open(sys.argv[1])); r['limnerd_vmhwm_mb'] = int(sys.argv[2]) / 102
 json.dump(r, open(sys.argv[1], 'w'), indent=2)
 print(f"run: first colored frame {r['first_colored_frame_ms']} ms after navigation start "
       f"({r['nodes_fetched_at_first_frame']} nodes fetched, {r['points_at_first_frame']:,} points drawn); "
-      f"settled after {r['settled_ms']} ms: {r['nodes_fetched']} node requests by the viewer, "
+      f"{'settled' if r['settled'] else 'not settled'} after {r['settled_ms']} ms: {r['nodes_fetched']} node requests by the viewer, "
       f"{r['node_requests']} on the wire, {r['nodes_drawn']} drawn, of {r['nodes_total']} nodes "
       f"({r['points_drawn']:,} of {r['points_total']:,} points); limnerd VmHWM {r['limnerd_vmhwm_mb']:.0f} MB")
 PY

@@ -95,15 +95,23 @@ try {
   ).length;
   result.dom_content_loaded_ms = timing.dom_content_loaded_ms;
   result.first_resources = timing.resources.slice(0, 12);
-  // Then let the view settle: everything the selection wants is loaded.
-  await page.waitForFunction(
-    () => {
-      const v = window.limnerViewer && window.limnerViewer.state;
-      return v && v.idle && v.drawnNodes > 0;
-    },
-    null,
-    { timeout: 300000, polling: 250 },
-  );
+  // Then let the view settle: everything the selection wants is loaded
+  // (fine nodes of a big map read whole tiles: this can take long; the
+  // figures are taken when it settles or at SETTLE_MS).
+  const settleMs = Number(process.env.SETTLE_MS || 120000);
+  result.settled = await page
+    .waitForFunction(
+      () => {
+        const v = window.limnerViewer && window.limnerViewer.state;
+        return v && v.idle && v.drawnNodes > 0;
+      },
+      null,
+      { timeout: settleMs, polling: 250 },
+    )
+    .then(
+      () => true,
+      () => false,
+    );
   s = await page.evaluate(() => window.limnerViewer.state);
   result.settled_ms = Date.now() - navStart;
   result.nodes_fetched = s.fetched;

@@ -208,7 +208,7 @@ TEST(TileServer, NodeFilesHoldTheEncodedCoarseNodesAndFollowColorChanges) {
                                         MergeMode::kMean};
   std::vector<std::string> coarse;
   for (const LodNode& n : lod.nodes())
-    if (n.depth < lod.geometry().tile_depth) coarse.push_back(n.Key());
+    if (n.depth <= lod.geometry().tile_depth) coarse.push_back(n.Key());
   ASSERT_GT(coarse.size(), 1u) << "the fixture must have levels above the tiles";
 
   const NodeFilesSummary built = BuildNodeFiles(f.store_dir);
