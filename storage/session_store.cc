@@ -672,11 +672,13 @@ void SessionStore::RunImageJob(const JobRow& job) {
   const std::shared_ptr<ColoringSession> session = OpenStore(job.session, job.run, data.get());
   ColoringSession& coloring = *session;
   queue_->SetProgress(job.id, 0.1);  // store open: the scene, alignment and coloring follow
-  CandidateList candidates;
+  // Candidates stream into the spill strip by strip: a job never holds an
+  // image's whole list.
+  CandidateSpillWriter spill(run_dir + "/img-" + std::to_string(job.image_index) + ".cand");
   const ImageResult r =
-      coloring.RunImage(entry, cameras.at(entry.camera), job.image_index, &candidates);
+      coloring.RunImage(entry, cameras.at(entry.camera), job.image_index, spill.sink());
   queue_->SetProgress(job.id, 0.9);
-  WriteCandidateSpill(run_dir + "/img-" + std::to_string(job.image_index) + ".cand", r, candidates);
+  spill.Commit(r);
 }
 
 std::shared_ptr<ColoringSession> SessionStore::OpenStore(const std::string& sid, int64_t run,

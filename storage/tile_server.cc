@@ -10,12 +10,12 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <map>
+#include <nlohmann/json.hpp>
 #include <set>
 #include <sstream>
 #include <thread>
-#include <iterator>
-#include <nlohmann/json.hpp>
 #include <type_traits>
 #include <utility>
 
@@ -146,8 +146,7 @@ struct PointWriter {
       ++colored;
     } else {
       const float gray_scale = 255.0f / (gray_hi - gray_lo);
-      const float in =
-          tile.intensity.empty() ? gray_hi * 0.6f + gray_lo * 0.4f : tile.intensity[i];
+      const float in = tile.intensity.empty() ? gray_hi * 0.6f + gray_lo * 0.4f : tile.intensity[i];
       const uint8_t gray = uint8_t(std::clamp((in - gray_lo) * gray_scale, 0.0f, 255.0f));
       out_rgb[3 * k] = out_rgb[3 * k + 1] = out_rgb[3 * k + 2] = gray;
       out_img[k] = kNoImage;
@@ -479,9 +478,7 @@ std::shared_ptr<const TileServer::TileColors> TileServer::Colors(uint32_t tile, 
 // 100 M map) for a sample of a few thousand, and the viewer asks for all of
 // them right after the root. Both kinds get files; deeper nodes are read
 // from their tile on request.
-bool TileServer::IsCoarse(const LodNode& n) const {
-  return n.depth <= lod_->geometry().tile_depth;
-}
+bool TileServer::IsCoarse(const LodNode& n) const { return n.depth <= lod_->geometry().tile_depth; }
 
 std::string TileServer::NodeFilePath(const std::string& key, MergeMode mode,
                                      const std::string& version) const {
@@ -617,8 +614,7 @@ NodeFilesSummary TileServer::WriteNodeFiles(const std::vector<MergeMode>& modes)
       const auto colors = Colors(tile_id, modes[m], tv);
       for (const Slot& s : slots) {
         LIMNER_CHECK(s.index < tile->size(), "reference past tile " << tile_id);
-        jobs[s.job].writers[m].Put(s.k, *tile, s.index, colors->rgb, colors->image,
-                                   colors->score);
+        jobs[s.job].writers[m].Put(s.k, *tile, s.index, colors->rgb, colors->image, colors->score);
       }
     }
   }
@@ -635,12 +631,12 @@ NodeFilesSummary TileServer::WriteNodeFiles(const std::vector<MergeMode>& modes)
   // Older versions (and files of a previous ingest) are of no use any more.
   for (const auto& e : fs::directory_iterator(dir_ + "/nodes", ec)) {
     const std::string name = e.path().filename().string();
-    const bool node_file = name.size() > 4 && name.compare(name.size() - 4, 4, kNodeFileSuffix) == 0;
+    const bool node_file =
+        name.size() > 4 && name.compare(name.size() - 4, 4, kNodeFileSuffix) == 0;
     if (node_file && !current.count(name) && fs::remove(e.path(), ec)) ++summary.removed;
   }
   WriteGray();
-  summary.seconds =
-      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  summary.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   return summary;
 }
 

@@ -87,9 +87,8 @@ struct NodeFilesSummary {
 // while a daemon serves the store (files are renamed into place). Memory:
 // the coarse nodes' encodings (16 B per point per mode) plus the tile cache.
 NodeFilesSummary BuildNodeFiles(const std::string& store_dir,
-                                const std::vector<MergeMode>& modes = {MergeMode::kReliability,
-                                                                       MergeMode::kFirst,
-                                                                       MergeMode::kMean});
+                                const std::vector<MergeMode>& modes = {
+                                    MergeMode::kReliability, MergeMode::kFirst, MergeMode::kMean});
 
 // Thread-safe: many HTTP threads call Hierarchy and Node at once.
 class TileServer {
@@ -155,7 +154,7 @@ class TileServer {
   std::unique_ptr<CandidateStore> candidates_;
   std::unique_ptr<LodHierarchy> lod_;
   float gray_lo_ = 0, gray_hi_ = 1;  // intensity range mapped to gray
-  bool gray_known_ = false;  // read from nodes/gray.txt
+  bool gray_known_ = false;          // read from nodes/gray.txt
   std::atomic<uint64_t> node_file_hits_{0};
   std::mutex files_mutex_;
   std::unordered_map<std::string, std::string> written_;  // key|mode -> last file written

@@ -229,8 +229,11 @@ void ExtractLidarEdges(const Scene& scene, const Camera& camera,
     };
     const int pad = k;
     const int pcols = cols + 2 * pad, prows = rows + 2 * pad;
-    std::vector<OwnCell> grid(static_cast<size_t>(pcols) * prows,
-                              OwnCell{kInf, Eigen::Vector3f::Zero(), 0.0f});
+    // Reused across calls (~7 MB at 1280x1024): a fresh allocation of it
+    // page-faults on every call, which cost more system time than the
+    // gathers save.
+    static thread_local std::vector<OwnCell> grid;
+    grid.assign(static_cast<size_t>(pcols) * prows, OwnCell{kInf, Eigen::Vector3f::Zero(), 0.0f});
     for (int y = 0; y < rows; ++y)
       for (int x = 0; x < cols; ++x) {
         const uint32_t q = own[static_cast<size_t>(y) * cols + x];

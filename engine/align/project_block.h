@@ -11,6 +11,8 @@
 
 #include <Eigen/Core>
 #include <cstddef>
+#include <cstdint>
+#include <cstring>
 #include <vector>
 
 #include "engine/core/camera.h"
@@ -42,8 +44,21 @@ inline void DeinterleaveXyz(const float* xyz, size_t n, float* x, float* y, floa
   for (; j < n; ++j) x[j] = xyz[3 * j], y[j] = xyz[3 * j + 1], z[j] = xyz[3 * j + 2];
 }
 
-// Projects points through p_camera = R p + t (the float product Eigen
-// evaluates for `R * p + t`) and the camera; keep[j] says whether
+// keep ? a : b for keep 0 or 1, as bit operations: GCC does not if-convert
+// the ?: of a value that feeds a division, which keeps the loop scalar.
+inline float Select(int keep, float a, float b) {
+  uint32_t x, y;
+  std::memcpy(&x, &a, 4);
+  std::memcpy(&y, &b, 4);
+  const uint32_t m = 0u - static_cast<uint32_t>(keep);
+  x = (x & m) | (y & ~m);
+  std::memcpy(&a, &x, 4);
+  return a;
+}
+
+// Projects points through p_camera = R p + t, summed as Eigen sums
+// `R * p + t` for a Matrix3f (r0 x + (r1 y + r2 z), then + t: another order
+// changes the last bit of a third of the points), and the camera; keep[j] says whether
 // Camera::Project<float> succeeds and lo_u <= u <= hi_u, lo_v <= v <= hi_v.
 // u, v, z are exact for kept points and meaningless otherwise.
 class BlockProjector {
@@ -72,9 +87,9 @@ class BlockProjector {
     if (scalar_) {
       for (size_t j = 0; j < n; ++j) {
         const Eigen::Vector3f& p = positions[base + j];
-        const float pc[3] = {r00 * p.x() + r01 * p.y() + r02 * p.z() + tx,
-                             r10 * p.x() + r11 * p.y() + r12 * p.z() + ty,
-                             r20 * p.x() + r21 * p.y() + r22 * p.z() + tz};
+        const float pc[3] = {r00 * p.x() + (r01 * p.y() + r02 * p.z()) + tx,
+                             r10 * p.x() + (r11 * p.y() + r12 * p.z()) + ty,
+                             r20 * p.x() + (r21 * p.y() + r22 * p.z()) + tz};
         float uv[2];
         const bool ok = camera_.Project(pc, uv);
         out->u[j] = ok ? uv[0] : 0.0f;
@@ -96,11 +111,11 @@ class BlockProjector {
     int* ok = out->keep;
     for (size_t j = 0; j < n; ++j) {
       const float X = px[j], Y = py[j], Z = pz[j];
-      const float xc = r00 * X + r01 * Y + r02 * Z + tx;
-      const float yc = r10 * X + r11 * Y + r12 * Z + ty;
-      const float zc = r20 * X + r21 * Y + r22 * Z + tz;
+      const float xc = r00 * X + (r01 * Y + r02 * Z) + tx;
+      const float yc = r10 * X + (r11 * Y + r12 * Z) + ty;
+      const float zc = r20 * X + (r21 * Y + r22 * Z) + tz;
       const int front = zc > 1e-6f;
-      const float zs = front ? zc : 1.0f;  // behind: any finite value
+      const float zs = Select(front, zc, 1.0f);  // behind: any finite value
       const float x = xc / zs, y = yc / zs;
       const float r2 = x * x + y * y;
       const int inside = r2 < max_r2;

@@ -80,9 +80,9 @@ void LidarSimulator::AppendJittered(const Hit& hit, const Eigen::Vector3d& origi
   // the surface's tangent plane, so the extra samples fill the gaps between
   // beams instead of piling up on the return.
   const Eigen::Vector3d& n = hit.normal;
-  const Eigen::Vector3d t1 =
-      (std::abs(n.z()) < 0.9 ? n.cross(Eigen::Vector3d::UnitZ()) : n.cross(Eigen::Vector3d::UnitX()))
-          .normalized();
+  const Eigen::Vector3d t1 = (std::abs(n.z()) < 0.9 ? n.cross(Eigen::Vector3d::UnitZ())
+                                                    : n.cross(Eigen::Vector3d::UnitX()))
+                                 .normalized();
   const Eigen::Vector3d t2 = n.cross(t1);
   const double radius = std::max(0.005, hit.t * 0.0035);
   const double rho = radius * std::sqrt(ToUnit(SplitMix64(key ^ 0x51ull)));

@@ -17,9 +17,9 @@ struct SynthOptions {
   double max_translation_error_m = 0.15;
   int width = 1280;
   int height = 1024;
-  double exposure_spread = 0.10;        // per-image gain in [1-s, 1+s]
-  double noise_sigma = 2.0;             // image noise, 0-255 units
-  double range_noise_m = 0.01;          // LiDAR range noise (1 sigma)
+  double exposure_spread = 0.10;  // per-image gain in [1-s, 1+s]
+  double noise_sigma = 2.0;       // image noise, 0-255 units
+  double range_noise_m = 0.01;    // LiDAR range noise (1 sigma)
   // Samples per LiDAR return (lidar_sim.h): > 1 makes big maps fast (the
   // ray casting, not the points, costs the time). Jittered samples share
   // their return's visible-image count in colors.ply.

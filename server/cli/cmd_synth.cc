@@ -12,7 +12,8 @@ void AddSynthCommand(CLI::App& app) {
   auto out = std::make_shared<std::string>();
   auto o = std::make_shared<synth::SynthOptions>();
   auto quiet = std::make_shared<bool>(false);
-  CLI::App* cmd = app.add_subcommand("synth", "write a synthetic servo-rig bundle with ground truth");
+  CLI::App* cmd =
+      app.add_subcommand("synth", "write a synthetic servo-rig bundle with ground truth");
   cmd->add_option("--out", *out, "bundle directory to create")->required();
   cmd->add_option("--seed", o->seed, "random seed");
   cmd->add_option("--points", o->points, "accumulated map points");

@@ -61,13 +61,15 @@ try {
   });
   navStart = Date.now();
   await page.goto(result.url);
+  // FIRST_FRAME=any: wait for any points (a session not colored yet).
+  const anyFrame = process.env.FIRST_FRAME === "any";
   await page.waitForFunction(
-    () => {
+    (anyFrame) => {
       const s = window.limnerViewer && window.limnerViewer.state;
-      return s && s.firstColoredFrameMs > 0;
+      return s && (anyFrame ? s.firstFrameMs > 0 : s.firstColoredFrameMs > 0);
     },
-    null,
-    { timeout: 120000, polling: 50 },
+    anyFrame,
+    { timeout: 180000, polling: 50 },
   );
   let s = await page.evaluate(() => window.limnerViewer.state);
   const timing = await page.evaluate(() => {
@@ -86,12 +88,16 @@ try {
       resources: res,
     };
   });
+  result.first_frame_ms = Math.round(s.firstFrameMs);
+  result.nodes_fetched_at_first_any_frame = s.firstFrameFetched;
   result.first_colored_frame_ms = Math.round(s.firstColoredFrameMs);
   result.nodes_fetched_at_first_frame = s.firstColoredFetched;
   result.points_at_first_frame = s.firstColoredPoints;
   // Resource timing shares performance.now()'s clock with the frame time.
   result.node_requests_at_first_frame = timing.resources.filter(
-    (r) => r.name.startsWith("nodes/") && r.start_ms <= s.firstColoredFrameMs,
+    (r) =>
+      r.name.startsWith("nodes/") &&
+      r.start_ms <= (anyFrame ? s.firstFrameMs : s.firstColoredFrameMs),
   ).length;
   result.dom_content_loaded_ms = timing.dom_content_loaded_ms;
   result.first_resources = timing.resources.slice(0, 12);

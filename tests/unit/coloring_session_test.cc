@@ -395,8 +395,15 @@ TEST_F(StoreVsMemory, StreamedJobSpillEqualsTheJobsList) {
       CandidateList b;
       ReadCandidateSpill(path, &back, &b);
       ASSERT_EQ(b.size(), a.size()) << "image " << i << " bound " << bound;
-      EXPECT_EQ(std::memcmp(a.data(), b.data(), a.size() * sizeof(Candidate)), 0)
-          << "image " << i << " bound " << bound;
+      // Field by field: the struct's padding (and the unscored score) are
+      // not initialized, so the bytes of two runs may differ there.
+      size_t same = 0;
+      for (size_t k = 0; k < a.size(); ++k)
+        same += a[k].point == b[k].point && a[k].image == b[k].image && a[k].flags == b[k].flags &&
+                std::memcmp(a[k].rgb, b[k].rgb, 3) == 0 && a[k].u == b[k].u && a[k].v == b[k].v &&
+                a[k].incidence_deg == b[k].incidence_deg && a[k].range_m == b[k].range_m &&
+                a[k].reprojection_px == b[k].reprojection_px;
+      EXPECT_EQ(same, a.size()) << "image " << i << " bound " << bound;
     }
   }
 }

@@ -41,6 +41,8 @@ const state = {
   colorMode: 'reliability',
   measuring: false,
   sessionTimer: 0,
+  firstFrameMs: -1, // any points drawn (colored or gray)
+  firstFrameFetched: 0,
   firstColoredFrameMs: -1,
   firstColoredFetched: 0,
   firstColoredPoints: 0,
@@ -111,6 +113,10 @@ function renderInner() {
   updateStats();
   // performance.now() counts from navigation start: the figure of the
   // "first colored frame" target, with the node requests it took.
+  if (state.firstFrameMs < 0 && state.octree && state.octree.renderedPoints > 0) {
+    state.firstFrameMs = performance.now();
+    state.firstFrameFetched = state.octree.fetched;
+  }
   if (state.firstColoredFrameMs < 0 && state.octree && state.octree.renderedPoints > 0 && anyColoredDrawn()) {
     state.firstColoredFrameMs = performance.now();
     state.firstColoredFetched = state.octree.fetched;
@@ -172,6 +178,7 @@ async function openSession(sid) {
   provenance.hide();
   measurement.clear();
   state.firstColoredFrameMs = -1;
+  state.firstFrameMs = -1;
   for (const li of $('sessions').children) li.className = li.dataset.sid === sid ? 'selected' : '';
   $('session-panel').hidden = false;
   $('controls').hidden = false;
@@ -441,6 +448,8 @@ window.limnerViewer = {
       colorMode: state.colorMode,
       renderMs: state.renderMs,
       renders: state.renders,
+      firstFrameMs: state.firstFrameMs,
+      firstFrameFetched: state.firstFrameFetched,
       firstColoredFrameMs: state.firstColoredFrameMs,
       firstColoredFetched: state.firstColoredFetched,
       firstColoredPoints: state.firstColoredPoints,
