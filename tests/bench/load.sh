@@ -61,6 +61,7 @@ def uploader(results, i):
     t0 = time.perf_counter()
     r = subprocess.run([limner, 'upload', bundle, '--server', url], capture_output=True, text=True)
     results[i] = (r.returncode, time.perf_counter() - t0)
+    if r.returncode != 0: print(f'upload {i} failed: {r.stderr.strip()[-300:]}')
 getters = [threading.Thread(target=getter, args=(i,)) for i in range(200)]
 for t in getters: t.start()
 results = [None] * 8
