@@ -49,26 +49,7 @@ void EstimateNormalsInPlace(SurfaceGeometry* g, const NormalOptions& options, si
     for (size_t i = begin; i < end; ++i) {
       const int found = tree.nearestKSearch((*cloud)[i], k, idx, d2);
       if (found < 3) continue;
-      Eigen::Vector3f mean = Eigen::Vector3f::Zero();
-      double dist_sum = 0;
-      int dist_count = 0;
-      for (int j = 0; j < found; ++j) {
-        mean += g->positions[idx[j]];
-        if (d2[j] > 0) {
-          dist_sum += std::sqrt(d2[j]);
-          ++dist_count;
-        }
-      }
-      mean /= static_cast<float>(found);
-      Eigen::Matrix3f cov = Eigen::Matrix3f::Zero();
-      for (int j = 0; j < found; ++j) {
-        const Eigen::Vector3f d = g->positions[idx[j]] - mean;
-        cov += d * d.transpose();
-      }
-      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3f> es;
-      es.computeDirect(cov);
-      g->normals[i] = es.eigenvectors().col(0).normalized();
-      g->spacing[i] = dist_count > 0 ? static_cast<float>(dist_sum / dist_count) : 0.0f;
+      FitPlane(g->positions, idx.data(), d2.data(), found, &g->normals[i], &g->spacing[i]);
     }
   });
 }
@@ -88,6 +69,30 @@ SurfaceGeometry EstimateSurfaceGeometry(const PointCloud& cloud, const NormalOpt
   for (size_t i = 0; i < n; ++i) g.positions[i] = (cloud.positions[i] - g.origin).cast<float>();
   EstimateNormalsInPlace(&g, options);
   return g;
+}
+
+void FitPlane(const std::vector<Eigen::Vector3f>& positions, const int* idx, const float* d2,
+              int found, Eigen::Vector3f* normal, float* spacing) {
+  Eigen::Vector3f mean = Eigen::Vector3f::Zero();
+  double dist_sum = 0;
+  int dist_count = 0;
+  for (int j = 0; j < found; ++j) {
+    mean += positions[idx[j]];
+    if (d2[j] > 0) {
+      dist_sum += std::sqrt(d2[j]);
+      ++dist_count;
+    }
+  }
+  mean /= static_cast<float>(found);
+  Eigen::Matrix3f cov = Eigen::Matrix3f::Zero();
+  for (int j = 0; j < found; ++j) {
+    const Eigen::Vector3f d = positions[idx[j]] - mean;
+    cov += d * d.transpose();
+  }
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3f> es;
+  es.computeDirect(cov);
+  *normal = es.eigenvectors().col(0).normalized();
+  *spacing = dist_count > 0 ? static_cast<float>(dist_sum / dist_count) : 0.0f;
 }
 
 }  // namespace limner

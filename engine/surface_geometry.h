@@ -35,4 +35,11 @@ void EstimateNormalsInPlace(SurfaceGeometry* geometry, const NormalOptions& opti
 void EstimateNormalsInPlace(SurfaceGeometry* geometry, const NormalOptions& options,
                             size_t fit_count);
 
+// The PCA plane fit of one point from its `found` neighbours (indices into
+// positions, squared distances d2): the normal is the smallest eigenvector,
+// the spacing the mean non-zero neighbour distance. Shared by the kd-tree
+// path and the tile store's grid k-NN so both fit exactly alike.
+void FitPlane(const std::vector<Eigen::Vector3f>& positions, const int* idx, const float* d2,
+              int found, Eigen::Vector3f* normal, float* spacing);
+
 }  // namespace limner

@@ -121,27 +121,13 @@ std::string MergedBuffer(const MergedTileColors& m) {
   return buf;
 }
 
-// Temporary beside the target, then rename: a reader never sees half a file.
-void WriteRenamed(const std::string& path, const std::string& content) {
-  const std::string tmp = path + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    out.write(content.data(), static_cast<std::streamsize>(content.size()));
-    out.close();
-    LIMNER_CHECK(out, tmp << ": write failed");
-  }
-  std::error_code ec;
-  fs::rename(tmp, path, ec);
-  LIMNER_CHECK(!ec, "rename " << tmp << " -> " << path << ": " << ec.message());
-}
-
 }  // namespace
 
 void CandidateStore::WriteFile(const std::string& path, const std::string& content) const {
   if (sync_each_write_)
     WriteFileAtomically(path, content);
   else
-    WriteRenamed(path, content);
+    WriteFileRenamed(path, content);
 }
 
 CandidateStore::CandidateStore(const TileStore& store, TileCache* cache)

@@ -56,21 +56,6 @@ bool ValidNormals(const std::string& buf, size_t n) {
   return count == n && sum == Checksum64(buf.data(), buf.size() - 8);
 }
 
-// A temporary beside the target, renamed into place: readers never see half
-// a file; durability comes from one filesystem sync at the end of the stage.
-void WriteRenamed(const std::string& path, const std::string& content) {
-  const std::string tmp = path + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    out.write(content.data(), static_cast<std::streamsize>(content.size()));
-    out.close();
-    LIMNER_CHECK(out, tmp << ": write failed");
-  }
-  std::error_code ec;
-  fs::rename(tmp, path, ec);
-  LIMNER_CHECK(!ec, "rename " << tmp << " -> " << path << ": " << ec.message());
-}
-
 // Exact k nearest neighbours on a uniform grid of cells: the query visits
 // rings of cells around its own until the k-th distance found is within the
 // ring's reach. Measured on the default synthetic map (1.2 M points, 38
@@ -176,26 +161,7 @@ void FitWithGrid(SurfaceGeometry* g, size_t own, int neighbors) {
   for (size_t i = 0; i < own; ++i) {
     const int found = grid.Search(g->positions[i], k, &idx, &d2);
     if (found < 3) continue;
-    Eigen::Vector3f mean = Eigen::Vector3f::Zero();
-    double dist_sum = 0;
-    int dist_count = 0;
-    for (int j = 0; j < found; ++j) {
-      mean += g->positions[idx[j]];
-      if (d2[j] > 0) {
-        dist_sum += std::sqrt(d2[j]);
-        ++dist_count;
-      }
-    }
-    mean /= static_cast<float>(found);
-    Eigen::Matrix3f cov = Eigen::Matrix3f::Zero();
-    for (int j = 0; j < found; ++j) {
-      const Eigen::Vector3f d = g->positions[idx[j]] - mean;
-      cov += d * d.transpose();
-    }
-    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3f> es;
-    es.computeDirect(cov);
-    g->normals[i] = es.eigenvectors().col(0).normalized();
-    g->spacing[i] = dist_count > 0 ? static_cast<float>(dist_sum / dist_count) : 0.0f;
+    FitPlane(g->positions, idx.data(), d2.data(), found, &g->normals[i], &g->spacing[i]);
   }
 }
 
@@ -290,7 +256,7 @@ TileNormalResult EstimateTileNormals(const TileStore& store, TileCache* cache,
           buf.append(reinterpret_cast<const char*>(g.spacing.data()), own * sizeof(float));
           const uint64_t sum = Checksum64(buf.data(), buf.size());
           buf.append(reinterpret_cast<const char*>(&sum), 8);
-          WriteRenamed(path, buf);
+          WriteFileRenamed(path, buf);
           write_s += lap();
           ++tiles;
           points += own;

@@ -7,6 +7,7 @@
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
+#include <fstream>
 
 #include "engine/core/check.h"
 
@@ -15,7 +16,8 @@ namespace limner {
 AtomicFile::AtomicFile(const std::string& path)
     : path_(path), tmp_path_(path + ".tmp." + std::to_string(::getpid())) {
   out_.open(tmp_path_, std::ios::binary | std::ios::trunc);
-  LIMNER_CHECK(out_.good(), "cannot open '" << tmp_path_ << "' for writing: " << std::strerror(errno));
+  LIMNER_CHECK(out_.good(),
+               "cannot open '" << tmp_path_ << "' for writing: " << std::strerror(errno));
 }
 
 AtomicFile::~AtomicFile() {
@@ -34,8 +36,9 @@ void AtomicFile::Commit() {
     ::fsync(fd);
     ::close(fd);
   }
-  LIMNER_CHECK(std::rename(tmp_path_.c_str(), path_.c_str()) == 0,
-               "cannot rename '" << tmp_path_ << "' to '" << path_ << "': " << std::strerror(errno));
+  LIMNER_CHECK(
+      std::rename(tmp_path_.c_str(), path_.c_str()) == 0,
+      "cannot rename '" << tmp_path_ << "' to '" << path_ << "': " << std::strerror(errno));
   committed_ = true;
 }
 
@@ -43,6 +46,19 @@ void WriteFileAtomically(const std::string& path, const std::string& content) {
   AtomicFile file(path);
   file.stream().write(content.data(), static_cast<std::streamsize>(content.size()));
   file.Commit();
+}
+
+void WriteFileRenamed(const std::string& path, const std::string& content) {
+  const std::string tmp = path + ".tmp";
+  {
+    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
+    out.write(content.data(), static_cast<std::streamsize>(content.size()));
+    out.close();
+    LIMNER_CHECK(out, tmp << ": write failed");
+  }
+  std::error_code ec;
+  std::filesystem::rename(tmp, path, ec);
+  LIMNER_CHECK(!ec, "rename " << tmp << " -> " << path << ": " << ec.message());
 }
 
 }  // namespace limner

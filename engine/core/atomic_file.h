@@ -28,4 +28,9 @@ class AtomicFile {
 // Convenience: the whole content at once.
 void WriteFileAtomically(const std::string& path, const std::string& content);
 
+// A temporary beside the target, renamed into place without its own fsync:
+// readers never see half a file; stages that write many files make them
+// durable with one filesystem sync at their end.
+void WriteFileRenamed(const std::string& path, const std::string& content);
+
 }  // namespace limner
