@@ -180,6 +180,14 @@ std::vector<AlignEvalRow> EvaluateAlignmentOnBundle(const std::string& dir,
         for (const auto& [stage, pose] : r.stage_poses)
           *log << " " << stage << " " << RotationDistanceDeg(pose.rotation, ref->second.rotation)
                << "/" << (pose.translation - ref->second.translation).norm();
+        // The error's axis in the camera frame (x right, y down, z forward,
+        // degrees) shows a systematic bias that one magnitude hides.
+        const Eigen::AngleAxisd e(ref->second.rotation.inverse() * r.world_from_camera.rotation);
+        const Eigen::Vector3d w = e.axis() * e.angle() * 180.0 / M_PI;
+        const Eigen::Vector3d dc = ref->second.rotation.inverse() *
+                                   (r.world_from_camera.translation - ref->second.translation);
+        *log << " | error rot_cam [" << w.x() << " " << w.y() << " " << w.z()
+             << "] deg, trans_cam [" << dc.x() << " " << dc.y() << " " << dc.z() << "] m";
       }
       *log << "\n";
       log->flush();

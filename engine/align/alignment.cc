@@ -803,20 +803,49 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
     }
     std::sort(polished.begin(), polished.end(),
               [](const auto& x, const auto& y) { return x.first < y.first; });
-    double v = polished[0].first;
-    T = polished[0].second;
+    const double v_best = polished[0].first;
+    // NID differences below ambiguity_nid are within the photometric score's
+    // noise: on a sparse real scan, whose reflectivity correlates only weakly
+    // with the image gray, the polish from different starts scatters along
+    // the flat bottom of the basin, and which of them scores lowest is
+    // chance. The other modality breaks such ties: of the poses within
+    // ambiguity_nid of the best, the one with the lowest edge score wins
+    // (edges extracted at the edge result; every candidate is near it). Where
+    // the photometric minimum is clear, as on a dense map, no other pose is
+    // within the band and this changes nothing.
+    size_t pick = 0;
+    double pick_edge =
+        Chamfer(edges, polished[0].second, camera, full, kScoreClip, options.inlier_gate_px)
+            .mean_clipped;
+    for (size_t k = 1; k < polished.size(); ++k) {
+      if (!(polished[k].first - v_best < options.ambiguity_nid)) break;
+      const double e =
+          Chamfer(edges, polished[k].second, camera, full, kScoreClip, options.inlier_gate_px)
+              .mean_clipped;
+      if (e < pick_edge) pick = k, pick_edge = e;
+    }
+    double v = polished[pick].first;
+    T = polished[pick].second;
     const double ambiguity_px =
         std::max(options.ambiguity_px,
                  0.5 * (camera.fx + camera.fy) * std::tan(options.ambiguity_deg * M_PI / 180));
-    for (size_t k = 1; k < polished.size(); ++k) {
+    for (size_t k = 0; k < polished.size(); ++k) {
+      if (k == pick) continue;
       // Apart in the image, not in parameters: rotation and translation
       // trade off along a shallow valley of one basin.
       const double dpx = SampleDisplacement(half.lin, T, polished[k].second);
-      if (dpx > ambiguity_px && polished[k].first - v < options.ambiguity_nid) {
+      if (!(dpx > ambiguity_px && polished[k].first - v_best < options.ambiguity_nid)) continue;
+      // A distant photometric tie is ambiguous only if the edges cannot
+      // tell the two apart either: a clearly worse edge score (by the
+      // min_edge_gain that a large move must earn) settles it.
+      const double e =
+          Chamfer(edges, polished[k].second, camera, full, kScoreClip, options.inlier_gate_px)
+              .mean_clipped;
+      if (e < pick_edge * (1 + options.min_edge_gain)) {
         ambiguous = true;
         std::ostringstream m;
         m << "ambiguous: two poses " << dpx << " px apart score NID " << v << " and "
-          << polished[k].first;
+          << polished[k].first << ", edge score " << pick_edge << " and " << e;
         ambiguity = m.str();
         break;
       }

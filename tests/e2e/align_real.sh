@@ -6,11 +6,13 @@
 # The issue's targets are: every real scene refined to <= 0.5 deg, median
 # <= 0.3 deg and <= 3 px; >= 90 % of synthetic images refined to <= 0.3 deg.
 # They are NOT all met yet, so this asserts the figures measured when the
-# high-pass NID wide search went in, with a margin, to catch regressions:
-#   manual0 refined 0.23 deg / 6.9 px, ours1 kept coarse (rejected: its scan
-#   and image share almost no local contrast), ours2 refined 0.67 deg /
-#   14 px, ours3 refined 0.25 deg / 2.9 px (median of the four 0.46 deg);
+# edge score started breaking photometric ties in the multi-start, with a
+# margin, to catch regressions:
+#   manual0 refined 0.25 deg / 6.9 px, ours1 kept coarse (rejected: its scan
+#   and image share almost no local contrast), ours2 refined 0.37 deg /
+#   9.6 px, ours3 refined 0.15 deg / 2.4 px (median of the four 0.31 deg);
 #   synthetic 36 of 40 refined to <= 0.3 deg (the 90 % target, met exactly).
+# (Before: manual0 0.23 / 6.9, ours2 0.67 / 14, ours3 0.25 / 2.9, median 0.46.)
 # A scene kept coarse is accepted (the guard may refuse); a scene refined to
 # a worse pose than the margin allows is not.
 source "$(dirname "$0")/lib.sh"
@@ -27,8 +29,11 @@ for s in manual0 ours1 ours2 ours3; do
   rot=$(json "$OUT/$s.json" "j['rows'][0]['rotation_error_deg']")
   if [ "$st" = refined ]; then
     refined=$((refined + 1))
-    # Measured worst refined scene: 0.67 deg (ours2); the target is 0.5.
-    check "$s refined rotation error $rot <= 0.9 deg" "$rot <= 0.9"
+    # Measured worst refined scene: 0.37 deg (ours2); the target is 0.5.
+    check "$s refined rotation error $rot <= 0.5 deg" "$rot <= 0.5"
+    d=$(json "$OUT/$s.json" "j['rows'][0]['displacement_px']")
+    # Measured worst: 9.6 px (ours2); the target is 3.
+    check "$s displacement $d <= 12 px (target 3)" "$d <= 12"
   else
     check "$s kept coarse keeps the start exactly ($rot deg)" "abs($rot - 5.2408) < 0.01"
   fi
@@ -42,11 +47,7 @@ print((v[1] + v[2]) / 2)
 PY
 )
 # Median over the four scenes, a coarse one counting as its 5.24 deg start.
-check "median real rotation error $med <= 0.55 deg (target 0.3)" "$med <= 0.55"
-for s in manual0 ours3; do
-  d=$(json "$OUT/$s.json" "j['rows'][0]['displacement_px']")
-  check "$s displacement $d <= 10 px (target 3)" "$d <= 10"
-done
+check "median real rotation error $med <= 0.4 deg (target 0.3)" "$med <= 0.4"
 
 SYNTH="$OUT/synth"
 "$LIMNER_BIN/limner" synth --out "$SYNTH" --quiet
