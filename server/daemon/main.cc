@@ -1,6 +1,9 @@
 // limnerd --data DIR --listen HOST:PORT [--threads N] [--cache-mb M] [--token-file F]
+//         [--http-threads N] [--http-max-threads M] [--http-active K] [--listen-backlog B]
 // The daemon: REST API over the session store, a persistent job queue run by
 // --threads workers. Logs one line per request (with its id) to stderr.
+#include <sys/socket.h>
+
 #include <CLI/CLI.hpp>
 #include <atomic>
 #include <chrono>
@@ -18,6 +21,7 @@
 #include "server/daemon/metrics.h"
 #include "server/daemon/router.h"
 #include "server/daemon/routes.h"
+#include "server/daemon/task_queue.h"
 #include "storage/session_store.h"
 
 namespace limner::daemon {
@@ -29,7 +33,10 @@ struct Flags {
   int threads = 2;
   size_t cache_mb = 2048;
   std::string token_file;
-  int http_threads = 16;
+  int http_threads = 16;       // HTTP workers kept running
+  int http_max_threads = 512;  // HTTP workers at most (one per open connection)
+  int listen_backlog = SOMAXCONN;
+  int http_active = 0;  // GET/DELETE handlers running at once; 0 = 4 per core, at least 8
   uint64_t max_map_mb = 8192;
   uint64_t max_image_mb = 256;
   bool print_routes = false;
@@ -95,6 +102,33 @@ void SplitListen(const std::string& listen, std::string* host, int* port) {
   LIMNER_CHECK(*port >= 0 && *port <= 65535, "--listen: port out of range");
 }
 
+// httplib 0.11.4 listens with a backlog of 5 (CPPHTTPLIB_LISTEN_BACKLOG is
+// compiled into Debian's libcpp-httplib, so defining it here changes
+// nothing). When more connections arrive than the accept loop has taken,
+// Linux drops the SYN (ListenOverflows in /proc/net/netstat) and the client
+// retries after 1, 3, 7, 15 s: GETs stall for seconds and a client with a
+// 10 s connect timeout (limner upload) fails without the daemon ever seeing
+// the request. listen() again on a listening socket only resets its backlog
+// on Linux; the kernel caps it at net.core.somaxconn.
+void WidenListenBacklog(socket_t sock, int port, int backlog) {
+  int listening = 0;
+  socklen_t len = sizeof(listening);
+  sockaddr_storage addr{};
+  socklen_t addr_len = sizeof(addr);
+  const bool ours = sock != INVALID_SOCKET &&
+                    getsockopt(sock, SOL_SOCKET, SO_ACCEPTCONN, &listening, &len) == 0 &&
+                    listening &&
+                    getsockname(sock, reinterpret_cast<sockaddr*>(&addr), &addr_len) == 0 &&
+                    ((addr.ss_family == AF_INET &&
+                      ntohs(reinterpret_cast<sockaddr_in*>(&addr)->sin_port) == port) ||
+                     (addr.ss_family == AF_INET6 &&
+                      ntohs(reinterpret_cast<sockaddr_in6*>(&addr)->sin6_port) == port));
+  if (!ours || ::listen(sock, backlog) != 0)
+    LogLine(Timestamp() +
+            " level=warn cannot widen the listen backlog: bursts of connections "
+            "may be dropped");
+}
+
 void AddAllRoutes(Router& router, DaemonContext& context) {
   AddSessionRoutes(router, context);
   AddUploadRoutes(router, context);
@@ -134,18 +168,51 @@ int Run(const Flags& flags) {
   context.max_text_bytes = 4 << 20;
   context.max_json_bytes = 1 << 20;
   context.web_dir = flags.web_dir.empty() ? DefaultWebDir() : flags.web_dir;
+  const size_t active = flags.http_active > 0
+                            ? static_cast<size_t>(flags.http_active)
+                            : std::max<size_t>(8, 4 * std::thread::hardware_concurrency());
+  RequestGate gate(active);
+  router.set_gate(&gate);
   AddAllRoutes(router, context);
 
-  const int http_threads = flags.http_threads;
-  server.new_task_queue = [http_threads] { return new httplib::ThreadPool(http_threads); };
+  // One worker per open connection (see ElasticThreadPool for why a fixed
+  // pool starves under keep-alive clients). httplib creates the queue inside
+  // listen_after_bind and deletes it when that returns.
+  std::atomic<ElasticThreadPool*> pool{nullptr};
+  const size_t min_threads = static_cast<size_t>(flags.http_threads);
+  const size_t max_threads =
+      static_cast<size_t>(std::max(flags.http_max_threads, flags.http_threads));
+  server.new_task_queue = [&pool, min_threads, max_threads] {
+    auto* queue = new ElasticThreadPool(min_threads, max_threads);
+    pool = queue;
+    return queue;
+  };
+  metrics.AddGaugeSource([&pool, &gate] {
+    std::vector<std::pair<std::string, double>> gauges;
+    if (ElasticThreadPool* p = pool.load()) {
+      const ElasticThreadPool::Stats s = p->stats();
+      gauges = {{"limnerd_http_workers", s.threads},
+                {"limnerd_http_workers_busy", s.busy},
+                {"limnerd_http_workers_peak", s.peak_threads},
+                {"limnerd_http_connections_queued", s.queued}};
+    }
+    const RequestGate::Stats g = gate.stats();
+    gauges.push_back({"limnerd_http_handlers_active", g.active});
+    gauges.push_back({"limnerd_http_handlers_waiting", g.waiting});
+    return gauges;
+  });
   // httplib checks Content-Length against this before any handler runs; the
   // per-route limits (also without Content-Length) are in upload.cc.
   server.set_payload_max_length(std::max(context.max_map_bytes, context.max_image_bytes));
   // httplib's default also sets SO_REUSEPORT, which lets a second daemon
-  // bind the same port and silently share its traffic.
-  server.set_socket_options([](socket_t sock) {
+  // bind the same port and silently share its traffic. httplib calls this for
+  // the listening socket only (accepted sockets do not get it); it is kept to
+  // widen the listen backlog below.
+  socket_t listen_socket = INVALID_SOCKET;
+  server.set_socket_options([&listen_socket](socket_t sock) {
     int yes = 1;
     setsockopt(sock, SOL_SOCKET, SO_REUSEADDR, &yes, sizeof(yes));
+    listen_socket = sock;
   });
   // Viewers fetch many small tiles over a few keep-alive connections:
   // without TCP_NODELAY, httplib's separate header and body writes meet the
@@ -153,6 +220,9 @@ int Run(const Flags& flags) {
   // connection after 5 requests.
   server.set_tcp_nodelay(true);
   server.set_keep_alive_max_count(1000);
+  // An idle keep-alive connection holds its worker this long; with one worker
+  // per connection that costs a thread, not service for others.
+  server.set_keep_alive_timeout(5);
   server.set_read_timeout(60, 0);
   server.set_write_timeout(60, 0);
   server.set_default_headers({
@@ -220,6 +290,7 @@ int Run(const Flags& flags) {
     LIMNER_CHECK(server.bind_to_port(host, port),
                  "--listen " << flags.listen << ": cannot bind (address in use?)");
   }
+  WidenListenBacklog(listen_socket, port, flags.listen_backlog);
   store.StartWorkers();
 
   // Signals are taken by a thread of their own: httplib's stop() is not
@@ -240,6 +311,7 @@ int Run(const Flags& flags) {
           (token.empty() ? "" : " auth=bearer") +
           (context.web_dir.empty() ? " web=none" : " web=" + context.web_dir));
   server.listen_after_bind();
+  pool = nullptr;  // httplib has deleted it
   store.StopWorkers();
   LogLine(Timestamp() + " limnerd stopped");
   return 0;
@@ -267,7 +339,19 @@ int main(int argc, char** argv) {
                  "tile-cache budget in MB, shared by the open sessions");
   app.add_option("--token-file", flags.token_file,
                  "file whose first line is the bearer token state-changing requests need");
-  app.add_option("--http-threads", flags.http_threads, "HTTP worker threads")
+  app.add_option("--http-threads", flags.http_threads, "HTTP worker threads kept running")
+      ->check(CLI::PositiveNumber);
+  app.add_option("--http-max-threads", flags.http_max_threads,
+                 "HTTP worker threads at most: one per open connection up to this, then "
+                 "connections wait for a free worker")
+      ->check(CLI::PositiveNumber);
+  app.add_option("--http-active", flags.http_active,
+                 "GET/DELETE handlers running at once, the others wait their turn (default 4 "
+                 "per core, at least 8)")
+      ->check(CLI::PositiveNumber);
+  app.add_option("--listen-backlog", flags.listen_backlog,
+                 "connections the kernel queues before the daemon accepts them (capped by "
+                 "net.core.somaxconn)")
       ->check(CLI::PositiveNumber);
   app.add_option("--max-map-mb", flags.max_map_mb, "largest map upload (MiB)");
   app.add_option("--max-image-mb", flags.max_image_mb, "largest image upload (MiB)");

@@ -51,9 +51,20 @@ void Metrics::RecordRequest(const std::string& route, const std::string& method,
   h.sum += seconds;
 }
 
-std::string Metrics::Render(const std::vector<std::pair<std::string, double>>& gauges) const {
+void Metrics::AddGaugeSource(GaugeSource source) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  gauge_sources_.push_back(std::move(source));
+}
+
+std::string Metrics::Render(
+    const std::vector<std::pair<std::string, double>>& caller_gauges) const {
   std::ostringstream out;
   std::lock_guard<std::mutex> lock(mutex_);
+  std::vector<std::pair<std::string, double>> gauges = caller_gauges;
+  for (const GaugeSource& source : gauge_sources_) {
+    std::vector<std::pair<std::string, double>> more = source();
+    gauges.insert(gauges.end(), more.begin(), more.end());
+  }
   out << "# HELP limnerd_http_requests_total HTTP requests by route, method and status.\n"
       << "# TYPE limnerd_http_requests_total counter\n";
   for (const auto& [key, n] : requests_) {

@@ -3,6 +3,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <map>
 #include <mutex>
 #include <string>
@@ -17,6 +18,10 @@ class Metrics {
                      double seconds);
   // gauges: (name with labels, value), rendered after the request metrics.
   std::string Render(const std::vector<std::pair<std::string, double>>& gauges) const;
+  // More gauges, from a part of the daemon the /metrics route cannot see (the
+  // HTTP server's worker pool); called by every Render, after `gauges`.
+  using GaugeSource = std::function<std::vector<std::pair<std::string, double>>()>;
+  void AddGaugeSource(GaugeSource source);
 
  private:
   struct Histogram {
@@ -27,6 +32,7 @@ class Metrics {
   mutable std::mutex mutex_;
   std::map<std::tuple<std::string, std::string, int>, uint64_t> requests_;
   std::map<std::string, Histogram> latency_;
+  std::vector<GaugeSource> gauge_sources_;
 };
 
 }  // namespace limner::daemon

@@ -7,6 +7,7 @@
 #include "engine/core/check.h"
 #include "server/daemon/api_error.h"
 #include "server/daemon/auth.h"
+#include "server/daemon/task_queue.h"
 #include "server/daemon/upload.h"
 #include "storage/errors.h"
 
@@ -73,9 +74,11 @@ void Router::Add(const std::string& method, const std::string& path, RouteHandle
   routes_.push_back({method, path});
   const std::string route = method + " " + path;
   const std::string token = token_;
-  auto run = [route, handler, token](const httplib::Request& req, httplib::Response& res,
-                                     const httplib::ContentReader* reader) {
+  RequestGate* gate = (method == "GET" || method == "DELETE") ? gate_ : nullptr;
+  auto run = [route, handler, token, gate](const httplib::Request& req, httplib::Response& res,
+                                           const httplib::ContentReader* reader) {
     CurrentRequest().route = route;
+    const RequestGate::Scope slot(gate);
     try {
       if (!token.empty() && ChangesState(req.method) &&
           !BearerMatches(req.get_header_value("Authorization"), token)) {

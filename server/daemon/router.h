@@ -13,6 +13,8 @@
 
 namespace limner::daemon {
 
+class RequestGate;
+
 struct RouteInfo {
   std::string method;  // GET, POST, PUT, DELETE
   std::string path;    // OpenAPI template
@@ -29,12 +31,16 @@ class Router {
  public:
   explicit Router(httplib::Server* server, std::string token = "")
       : server_(server), token_(std::move(token)) {}
+  // GET and DELETE handlers added after this run inside the gate (uploads do
+  // not: a slow client sending a map would hold a slot for minutes).
+  void set_gate(RequestGate* gate) { gate_ = gate; }
   void Add(const std::string& method, const std::string& path, RouteHandler handler);
   const std::vector<RouteInfo>& routes() const { return routes_; }
 
  private:
   httplib::Server* server_;
   std::string token_;
+  RequestGate* gate_ = nullptr;
   std::vector<RouteInfo> routes_;
 };
 
