@@ -153,23 +153,24 @@ AddImageResult CandidateStore::AddImage(uint16_t image, const CandidateList& can
   LIMNER_CHECK(merge.gains.empty() || image < merge.gains.size(),
                "no exposure gain for image " << image);
   std::vector<uint32_t> touched;
-  AddImageResult r = WriteBlocks(image, candidates, &touched);
+  AddImageResult r = WriteBlocks(image, candidates, /*append=*/false, &touched);
   for (uint32_t t : touched) MergeTile(t, merge);
   WriteMergeState(merge);
   r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return r;
 }
 
-AddImageResult CandidateStore::WriteImageBlocks(uint16_t image, const CandidateList& candidates) {
+AddImageResult CandidateStore::WriteImageBlocks(uint16_t image, const CandidateList& candidates,
+                                                bool append) {
   const auto t0 = std::chrono::steady_clock::now();
   std::vector<uint32_t> touched;
-  AddImageResult r = WriteBlocks(image, candidates, &touched);
+  AddImageResult r = WriteBlocks(image, candidates, append, &touched);
   r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return r;
 }
 
 AddImageResult CandidateStore::WriteBlocks(uint16_t image, const CandidateList& candidates,
-                                           std::vector<uint32_t>* touched_out) {
+                                           bool append, std::vector<uint32_t>* touched_out) {
   AddImageResult r;
   // Group by tile through the point -> tile map, keeping source order. The
   // map is read in ascending windows (TilesOf), not through its mmap, so a
@@ -220,6 +221,23 @@ AddImageResult CandidateStore::WriteBlocks(uint16_t image, const CandidateList& 
       if (c.reprojection_px != blk.header.reprojection_px)
         blk.header.per_candidate_reprojection = 1;
     }
+    if (append && fs::exists(BlockPath(store_, tile_id, image))) {
+      // The earlier chunks' candidates of this tile come first, as they
+      // would in one list: the block is the same as from a single call.
+      Block old = ReadBlock(BlockPath(store_, tile_id, image));
+      if (old.reprojection.empty())
+        old.reprojection.assign(old.packed.size(), old.header.reprojection_px);
+      old.packed.insert(old.packed.end(), blk.packed.begin(), blk.packed.end());
+      old.reprojection.insert(old.reprojection.end(), blk.reprojection.begin(),
+                              blk.reprojection.end());
+      blk.packed.swap(old.packed);
+      blk.reprojection.swap(old.reprojection);
+      blk.header.reprojection_px = old.header.reprojection_px;
+      blk.header.count = blk.packed.size();
+      blk.header.per_candidate_reprojection = 0;
+      for (float e : blk.reprojection)
+        if (e != blk.header.reprojection_px) blk.header.per_candidate_reprojection = 1;
+    }
     // Sorted by point (stable: one candidate per point and image is the
     // engine's rule, but do not depend on it) for binary-searched lookups.
     std::vector<size_t> perm(blk.packed.size());
@@ -240,7 +258,7 @@ AddImageResult CandidateStore::WriteBlocks(uint16_t image, const CandidateList& 
     b = e;
   }
   // A re-run of the job may see fewer tiles: its old blocks elsewhere go.
-  for (const TileInfo& t : store_.tiles()) {
+  for (const TileInfo& t : append ? std::vector<TileInfo>{} : store_.tiles()) {
     if (std::binary_search(touched.begin(), touched.end(), t.id)) continue;
     if (fs::remove(BlockPath(store_, t.id, image)))
       touched.insert(std::upper_bound(touched.begin(), touched.end(), t.id), t.id);

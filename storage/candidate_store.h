@@ -74,7 +74,11 @@ class CandidateStore {
   // Writes the image's blocks without merging any tile (the session's
   // Finish merges once, after the exposure gains are known). Like AddImage,
   // replaces the image's earlier blocks.
-  AddImageResult WriteImageBlocks(uint16_t image, const CandidateList& candidates);
+  // append: the candidates continue the image's list (later points, e.g. the
+  // next chunk of a spill file): they join its blocks instead of replacing
+  // them, giving the blocks one call with the whole list would.
+  AddImageResult WriteImageBlocks(uint16_t image, const CandidateList& candidates,
+                                  bool append = false);
   // Removes every block and merged color (a new run starts from nothing).
   void Clear();
   // false: block and color files are renamed into place without an fsync
@@ -102,7 +106,7 @@ class CandidateStore {
   std::vector<uint16_t> ImagesOf(uint32_t tile) const;
 
  private:
-  AddImageResult WriteBlocks(uint16_t image, const CandidateList& candidates,
+  AddImageResult WriteBlocks(uint16_t image, const CandidateList& candidates, bool append,
                              std::vector<uint32_t>* touched);
   MergedColors MergeTileColors(uint32_t tile, const CandidateMergeOptions& merge) const;
   void MergeTile(uint32_t tile, const CandidateMergeOptions& merge) const;

@@ -1,6 +1,7 @@
 #include "storage/coloring_session.h"
 
 #include <fcntl.h>
+#include <malloc.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -22,6 +23,7 @@
 #include "engine/parallel.h"
 #include "engine/scene.h"
 #include "engine/scoring.h"
+#include "storage/candidate_spill.h"
 #include "storage/spatial_index.h"
 #include "storage/tile_cache.h"
 #include "storage/tile_store.h"
@@ -75,6 +77,17 @@ class StoreSceneSource : public SceneSource {
     const FrustumResult hits = index_.QueryFrustum(camera, world_from_camera, q);
     *scene = Scene();
     scene->origin = origin_;
+    // Reserved for every point of the tiles hit: an upper bound that costs
+    // address space only (untouched pages are never resident), where
+    // growing by doubling would copy a huge scene and keep up to twice its
+    // size resident.
+    size_t bound = 0;
+    for (uint32_t id : hits.tiles) bound += store_.tile(id).point_count;
+    scene->point_ids.reserve(bound);
+    scene->positions.reserve(bound);
+    scene->normals.reserve(bound);
+    scene->spacing.reserve(bound);
+    if (store_.has_intensity()) scene->intensity.reserve(bound);
     for (uint32_t id : hits.tiles) {
       const auto tile = cache_->Get(id);
       const SurfaceGeometry g = ReadTileGeometry(store_, cache_, id);
@@ -155,6 +168,11 @@ void AddTileExposure(const std::vector<CandidateList>& per_image, const TileData
   }
 }
 
+// Stages free big buffers of many sizes (ingest blocks, halo gathers, a
+// scene's arrays); glibc keeps freed heap pages mapped, so without this one
+// stage's peak would stay resident under the next. Cheap (a page walk).
+void ReleaseFreedMemory() { ::malloc_trim(0); }
+
 }  // namespace
 
 PrepareStoreResult PrepareColoringStore(const std::string& map_path, const std::string& store_dir,
@@ -182,6 +200,7 @@ PrepareStoreResult PrepareColoringStore(const std::string& map_path, const std::
     IngestOptions io = options.ingest;
     io.threads = options.threads;
     const IngestResult ingest = IngestMap(map_path, store_dir, io);
+    ReleaseFreedMemory();
     WriteFileAtomically(FingerprintPath(store_dir), fingerprint);
     r.ingested = true;
     r.restarted = status.exists && !status.complete;
@@ -200,6 +219,7 @@ PrepareStoreResult PrepareColoringStore(const std::string& map_path, const std::
   if (options.estimate_normals && !TileNormalsComplete(store, no)) {
     say("colorize: estimating normals for " + std::to_string(store.point_count()) + " points");
     const TileNormalResult n = EstimateTileNormals(store, &cache, no);
+    ReleaseFreedMemory();
     r.normal_tiles = n.tiles;
     r.normals_seconds = n.seconds;
     char line[400];
@@ -214,6 +234,26 @@ PrepareStoreResult PrepareColoringStore(const std::string& map_path, const std::
     say(line);
   }
   return r;
+}
+
+CandidateLoader SpillFileLoader(std::function<std::string(size_t image)> path_of) {
+  return [path_of = std::move(path_of)](size_t image, size_t max_chunk,
+                                        const CandidateConsumer& consume) {
+    CandidateSpillReader reader(path_of(image));
+    CandidateList chunk;
+    while (reader.ReadChunk(max_chunk, &chunk)) consume(&chunk);
+  };
+}
+
+CandidateLoader InMemoryLoader(const std::vector<CandidateList>* lists) {
+  return [lists](size_t image, size_t max_chunk, const CandidateConsumer& consume) {
+    const CandidateList& all = lists->at(image);
+    CandidateList chunk;
+    for (size_t b = 0; b < all.size(); b += max_chunk) {
+      chunk.assign(all.begin() + b, all.begin() + std::min(all.size(), b + max_chunk));
+      consume(&chunk);
+    }
+  };
 }
 
 ColoringSession::ColoringSession(const std::string& store_dir, const ColorizeOptions& options,
@@ -237,13 +277,17 @@ uint64_t ColoringSession::points() const { return store_->point_count(); }
 ImageResult ColoringSession::RunImage(const BundleImage& image, const Camera& camera, size_t index,
                                       CandidateList* candidates) const {
   const StoreSceneSource scenes(*store_, *index_, cache_.get(), origin_);
-  return RunImageJob(scenes, image, camera, index, options_, candidates);
+  ImageResult r = RunImageJob(scenes, image, camera, index, options_, candidates);
+  ReleaseFreedMemory();
+  return r;
 }
 
 ImageResult ColoringSession::RunImage(const BundleImage& image, const Camera& camera, size_t index,
                                       const CandidateSink& sink) const {
   const StoreSceneSource scenes(*store_, *index_, cache_.get(), origin_);
-  return RunImageJob(scenes, image, camera, index, options_, sink);
+  ImageResult r = RunImageJob(scenes, image, camera, index, options_, sink);
+  ReleaseFreedMemory();
+  return r;
 }
 
 ColoringSummary ColoringSession::Finish(std::vector<ImageResult>* images,
@@ -260,44 +304,50 @@ ColoringSummary ColoringSession::Finish(std::vector<ImageResult>* images,
     total += r.candidates;
     summary.images_ms += r.time_ms;
   }
-  auto load_checked = [&](size_t i, CandidateList* list) {
-    list->clear();
+  // Streams image i's candidates chunk by chunk and checks their number.
+  auto for_each_chunk = [&](size_t i, const CandidateConsumer& consume) {
     if ((*images)[i].candidates == 0) return;
-    load(i, list);
-    LIMNER_CHECK(list->size() == (*images)[i].candidates,
-                 "image " << i << " (" << (*images)[i].name << "): " << list->size()
+    size_t loaded = 0;
+    load(i, finish_chunk_, [&](CandidateList* chunk) {
+      LIMNER_CHECK(chunk->size() <= finish_chunk_,
+                   "image " << i << ": a chunk of " << chunk->size() << " candidates");
+      loaded += chunk->size();
+      consume(chunk);
+    });
+    LIMNER_CHECK(loaded == (*images)[i].candidates,
+                 "image " << i << " (" << (*images)[i].name << "): " << loaded
                           << " candidates loaded, its job reported " << (*images)[i].candidates);
   };
 
   // The image jobs' tiles are not needed again before the exposure pass;
-  // dropping them now keeps them from adding to the largest image's list.
+  // dropping them now keeps them from adding to the candidate chunks.
   cache_->Clear();
+  ReleaseFreedMemory();
 
-  // Pass 1: the normalizers, one image at a time in session order.
+  // Pass 1: the normalizers, in session order.
   NormalizerAccumulator normalizers(total);
-  CandidateList list;
-  for (size_t i = 0; i < num_images; ++i) {
-    load_checked(i, &list);
-    normalizers.Add(list);
-  }
+  for (size_t i = 0; i < num_images; ++i)
+    for_each_chunk(i, [&](CandidateList* chunk) { normalizers.Add(*chunk); });
   summary.normalizers = normalizers.Finish(options_.score);
 
-  // Pass 2: scores, then one block per (tile, image). The blocks can be
-  // rebuilt from the spilled candidates until the final sync, so they are
-  // not synced one by one.
-  // The blocks are written through a cache that keeps no tile: each image
-  // reads a tile once, and with a huge image's whole list (plus its
-  // grouping) in memory the shared cache's budget would come on top.
+  // Pass 2: scores, then one block per (tile, image), chunk by chunk (later
+  // chunks join the blocks of earlier ones). The blocks can be rebuilt from
+  // the spilled candidates until the final sync, so they are not synced one
+  // by one. They are written through a cache that keeps no tile: each chunk
+  // reads a tile once, and the shared cache's budget would come on top of
+  // the chunk.
   candidates_->Clear();
   TileCache pass_cache(*store_, 0);
   CandidateStore blocks(*store_, &pass_cache);
   blocks.set_sync_each_write(false);
   for (size_t i = 0; i < num_images; ++i) {
-    load_checked(i, &list);
-    ScoreCandidateList(summary.normalizers, options_.score, &list);
-    blocks.WriteImageBlocks(static_cast<uint16_t>(i), list);
+    bool first = true;
+    for_each_chunk(i, [&](CandidateList* chunk) {
+      ScoreCandidateList(summary.normalizers, options_.score, chunk);
+      blocks.WriteImageBlocks(static_cast<uint16_t>(i), *chunk, /*append=*/!first);
+      first = false;
+    });
   }
-  CandidateList().swap(list);
   candidates_->set_sync_each_write(false);
 
   // Exposure gains from the blocks, grouped per tile (a point's views all

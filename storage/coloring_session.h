@@ -20,6 +20,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <algorithm>
 #include <cstddef>
 #include <cstdint>
 #include <functional>
@@ -85,8 +86,16 @@ struct ColoringSummary {
   double merge_ms = 0;    // Finish's wall time
 };
 
-// Loads image i's unscored candidates (as RunImage returned them).
-using CandidateLoader = std::function<void(size_t image, CandidateList* candidates)>;
+// Streams image i's unscored candidates, in the order RunImage returned
+// them, to `consume` in chunks of at most max_chunk (the consumer may modify
+// a chunk). Finish holds one chunk at a time, not a huge image's list.
+using CandidateConsumer = std::function<void(CandidateList* chunk)>;
+using CandidateLoader =
+    std::function<void(size_t image, size_t max_chunk, const CandidateConsumer& consume)>;
+// Image i's candidates from the spill file path_of(i) (candidate_spill.h).
+CandidateLoader SpillFileLoader(std::function<std::string(size_t image)> path_of);
+// Image i's candidates from (*lists)[i], which must outlive the loader.
+CandidateLoader InMemoryLoader(const std::vector<CandidateList>* lists);
 
 class ColoringSession {
  public:
@@ -104,6 +113,9 @@ class ColoringSession {
   CandidateStore& candidate_store() const { return *candidates_; }
   // Shown as the report's normals time (e.g. PrepareStoreResult's).
   void set_normals_ms(double ms) { normals_ms_ = ms; }
+  // Candidates Finish loads at once (36 bytes each, plus about as much for
+  // grouping them into blocks); the result does not depend on it.
+  void set_finish_chunk(size_t candidates) { finish_chunk_ = std::max<size_t>(1, candidates); }
 
   // One image job: the engine's RunImageJob on scenes cut from the store
   // (QueryFrustum with SceneOptions' range and margin, then only those tiles).
@@ -142,6 +154,7 @@ class ColoringSession {
   std::unique_ptr<CandidateStore> candidates_;
   Eigen::Vector3d origin_ = Eigen::Vector3d::Zero();  // the scenes' origin, as in memory
   double normals_ms_ = 0;
+  size_t finish_chunk_ = size_t{8} << 20;
 };
 
 // The ColorizeResult that engine/report.h's WriteReport / ReportToJson take

@@ -52,6 +52,7 @@ struct Slot {
   size_t last_fill = kBlockRecs;  // records in blocks.back()
   uint64_t count = 0;
   uint64_t spilled = 0;  // records in the spill file
+  uint64_t cells = 0;    // occupied sub-cells, kMaxSplitLevels deep (SubCell)
   Eigen::AlignedBox3d bounds;
   size_t buffered() const {
     return blocks.empty() ? 0 : (blocks.size() - 1) * kBlockRecs + last_fill;
@@ -146,6 +147,60 @@ class ChunkQueue {
   std::condition_variable cv_;
 };
 
+// Dense maps are first partitioned into tile_size_m tiles and then, when a
+// tile would hold more than max_tile_points, every tile is cut into 2^k
+// sub-tiles per axis (a finer uniform grid nested in the first one). The
+// read pass cannot know the density up front, so it records which sub-cells
+// each tile occupies; the split needs no second read of the input.
+constexpr int kMaxSplitLevels = 2;  // at most 4 x 4 x 4 sub-tiles: 64 bits of occupancy
+constexpr int kSubCellsPerAxis = 1 << kMaxSplitLevels;
+
+// Sub-cell (0..kSubCellsPerAxis-1) of a tile-relative coordinate; one
+// formula for the read pass and the split, so both agree on every point.
+inline int SubCell(float rel, float cells_per_m) {
+  return std::clamp(static_cast<int>(rel * cells_per_m), 0, kSubCellsPerAxis - 1);
+}
+inline int SubCellCode(const Rec& r, float cells_per_m) {
+  return (SubCell(r.x, cells_per_m) * kSubCellsPerAxis + SubCell(r.y, cells_per_m)) *
+             kSubCellsPerAxis +
+         SubCell(r.z, cells_per_m);
+}
+// The level-`level` cell (0..8^level-1) containing a level-kMaxSplitLevels code.
+inline int CoarserCell(int code, int level) {
+  const int shift = kMaxSplitLevels - level;
+  const int x = code / (kSubCellsPerAxis * kSubCellsPerAxis),
+            y = code / kSubCellsPerAxis % kSubCellsPerAxis, z = code % kSubCellsPerAxis;
+  const int n = 1 << level;
+  return ((x >> shift) * n + (y >> shift)) * n + (z >> shift);
+}
+// Occupied level-`level` cells of a tile, as a bit set over 8^level cells.
+uint64_t CellsAtLevel(uint64_t fine_cells, int level) {
+  uint64_t out = 0;
+  for (int code = 0; code < 64; ++code)
+    if (fine_cells >> code & 1) out |= uint64_t{1} << CoarserCell(code, level);
+  return out;
+}
+
+// The smallest split level at which no tile is expected to exceed
+// max_points, assuming its points spread evenly over the sub-cells they
+// occupy (LiDAR maps are surfaces: a 4x finer grid cuts a tile's points
+// about 4-fold, not 8-fold, and the occupancy sees that).
+int ChooseSplitLevel(const std::vector<Slot>& slots, size_t max_points) {
+  if (max_points == 0) return 0;
+  for (int level = 0; level < kMaxSplitLevels; ++level) {
+    bool fits = true;
+    for (const Slot& sl : slots) {
+      const int occupied = std::max(1, __builtin_popcountll(CellsAtLevel(sl.cells, level)));
+      if (sl.count > max_points * occupied) {
+        fits = false;
+        break;
+      }
+    }
+    if (fits) return level;
+  }
+  return kMaxSplitLevels;
+}
+
 void ResetStoreDir(const std::string& dir) {
   fs::create_directories(dir);
   for (const char* sub : {"tiles", "spill", "lod", "normals", "candidates", "colors"})
@@ -199,7 +254,8 @@ IngestResult IngestMap(const std::string& map_path, const std::string& dir,
   }
   ResetStoreDir(dir);
 
-  const double s = options.tile_size_m;
+  const double s = options.tile_size_m;  // of the read pass; the split may refine it
+  const float cells_per_m = static_cast<float>(kSubCellsPerAxis / s);
   const std::string spill_dir = dir + "/spill";
   const std::string point_tiles_tmp = dir + "/point_tiles.bin.tmp";
   const int map_fd =
@@ -294,9 +350,11 @@ IngestResult IngestMap(const std::string& map_path, const std::string& dir,
         Slot& sl = slots[last_slot];
         const Eigen::Vector3d origin(key.x * s, key.y * s, key.z * s);
         const Eigen::Vector3d rel = p - origin;
-        sl.blocks.back()->recs[sl.last_fill++] = Rec{
-            static_cast<float>(rel.x()), static_cast<float>(rel.y()), static_cast<float>(rel.z()),
-            with_i ? chunk.intensity[i] : 0.f, static_cast<uint32_t>(next_index + i)};
+        const Rec rec{static_cast<float>(rel.x()), static_cast<float>(rel.y()),
+                      static_cast<float>(rel.z()), with_i ? chunk.intensity[i] : 0.f,
+                      static_cast<uint32_t>(next_index + i)};
+        sl.blocks.back()->recs[sl.last_fill++] = rec;
+        sl.cells |= uint64_t{1} << SubCellCode(rec, cells_per_m);
         sl.bounds.extend(p);
         ++sl.count;
         chunk_tiles[i] = last_slot;
@@ -321,94 +379,206 @@ IngestResult IngestMap(const std::string& map_path, const std::string& dir,
                                                           << " points but the header declares "
                                                           << header.point_count);
   result.points = next_index;
-  result.tiles = slots.size();
   result.read_seconds = Since(t0);
   const auto t1 = Clock::now();
 
+  // ---- the split: final tiles nested in the read pass's ----
+  const int level = ChooseSplitLevel(slots, options.max_tile_points);
+  const int per_axis = 1 << level;
+  const double fs = s / per_axis;  // final tile edge
+  result.split_level = level;
+  result.tile_size_m = fs;
+  // Final tile ids: slot by slot, each slot's occupied cells in code order.
+  std::vector<uint32_t> first_tile(slots.size() + 1, 0);
+  std::vector<uint64_t> slot_cells(slots.size());
+  for (size_t i = 0; i < slots.size(); ++i) {
+    slot_cells[i] = level == 0 ? 1 : CellsAtLevel(slots[i].cells, level);
+    first_tile[i + 1] = first_tile[i] + __builtin_popcountll(slot_cells[i]);
+  }
+  const size_t num_tiles = first_tile.back();
+  result.tiles = num_tiles;
+  auto final_key = [&](size_t slot, int cell) {
+    const TileKey& k = slots[slot].key;
+    return TileKey{k.x * per_axis + cell / (per_axis * per_axis),
+                   k.y * per_axis + cell / per_axis % per_axis, k.z * per_axis + cell % per_axis};
+  };
+  auto rank_of = [&](size_t slot, int cell) {  // position among the slot's occupied cells
+    return __builtin_popcountll(slot_cells[slot] & ((uint64_t{1} << cell) - 1));
+  };
+  // Per point of a split slot (in source order): its tile's rank in the
+  // slot, so point_tiles.bin can be rewritten in one sequential pass.
+  std::vector<std::vector<uint8_t>> ranks(level > 0 ? slots.size() : 0);
+
   // ---- pass 2: assemble tiles, LOD, index ----
   LodGeometry lod_geometry;
-  if (!slots.empty()) {
-    TileKey lo = slots[0].key, hi = slots[0].key;
-    for (const Slot& sl : slots) {
-      lo = {std::min(lo.x, sl.key.x), std::min(lo.y, sl.key.y), std::min(lo.z, sl.key.z)};
-      hi = {std::max(hi.x, sl.key.x), std::max(hi.y, sl.key.y), std::max(hi.z, sl.key.z)};
-    }
+  if (num_tiles > 0) {
+    TileKey lo = final_key(0, 0), hi = lo;
+    for (size_t i = 0; i < slots.size(); ++i)
+      for (int c = 0; c < per_axis * per_axis * per_axis; ++c) {
+        if (!(slot_cells[i] >> c & 1)) continue;
+        const TileKey k = final_key(i, c);
+        lo = {std::min(lo.x, k.x), std::min(lo.y, k.y), std::min(lo.z, k.z)};
+        hi = {std::max(hi.x, k.x), std::max(hi.y, k.y), std::max(hi.z, k.z)};
+      }
     const int extent = std::max({hi.x - lo.x, hi.y - lo.y, hi.z - lo.z}) + 1;
     int depth = 0;
     while ((1 << depth) < extent) ++depth;
-    lod_geometry.cube_origin = Eigen::Vector3d(lo.x * s, lo.y * s, lo.z * s);
-    lod_geometry.cube_size = s * double(1 << depth);
+    lod_geometry.cube_origin = Eigen::Vector3d(lo.x * fs, lo.y * fs, lo.z * fs);
+    lod_geometry.cube_size = fs * double(1 << depth);
     lod_geometry.tile_depth = depth;
     lod_geometry.grid = options.lod.grid;
   }
   std::unique_ptr<LodBuilder> lod;
   if (options.build_lod) lod = std::make_unique<LodBuilder>(dir, lod_geometry, options.lod);
-  SpatialIndexBuilder index(s, options.voxel_size_m);
-  std::vector<TileInfo> infos(slots.size());
+  SpatialIndexBuilder index(fs, options.voxel_size_m);
+  std::vector<TileInfo> infos(num_tiles);
   std::mutex max_mutex;
+  // Writes one final tile and adds it to the LOD and the index.
+  auto emit = [&](TileData& tile, const TileKey& key, const Eigen::AlignedBox3d& bounds) {
+    TileInfo& info = infos[tile.id];
+    info.id = tile.id;
+    info.key = key;
+    info.origin = tile.origin;
+    info.bounds = bounds;
+    info.point_count = tile.size();
+    info.file = TileFileName(tile.id);
+    WriteTileFile(dir + "/" + info.file + ".tmp", tile);
+    if (lod) lod->AddTile(tile);
+    index.AddTile(info, tile);
+    std::lock_guard<std::mutex> lock(max_mutex);
+    result.max_tile_points = std::max<size_t>(result.max_tile_points, tile.size());
+  };
   ParallelFor(
       slots.size(), options.threads,
       [&](size_t b, size_t e) {
         for (size_t id = b; id < e; ++id) {
           Slot& sl = slots[id];
-          TileData tile;
-          tile.id = static_cast<uint32_t>(id);
-          tile.origin = Eigen::Vector3d(sl.key.x * s, sl.key.y * s, sl.key.z * s);
-          const size_t n = sl.count;
-          tile.positions.resize(n);
-          tile.source_index.resize(n);
-          if (header.has_intensity) tile.intensity.resize(n);
+          // The slot's points in source order, relative to its corner.
+          std::vector<Rec> recs(sl.count);
           size_t at = 0;
-          auto take = [&](const Rec* r, size_t m) {
-            for (size_t k = 0; k < m; ++k, ++at) {
-              tile.positions[at] = Eigen::Vector3f(r[k].x, r[k].y, r[k].z);
-              tile.source_index[at] = r[k].source_index;
-              if (header.has_intensity) tile.intensity[at] = r[k].intensity;
-            }
-          };
           if (sl.spilled > 0) {
             const std::string path = spill_dir + "/" + std::to_string(id) + ".spill";
             const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
             LIMNER_CHECK(fd >= 0, path << ": cannot open: " << std::strerror(errno));
-            std::vector<Rec> part(kBlockRecs);
-            uint64_t left = sl.spilled;
-            while (left > 0) {
-              const size_t m = std::min<uint64_t>(left, kBlockRecs);
-              size_t done = 0;
-              while (done < m * sizeof(Rec)) {
-                const ssize_t r =
-                    ::read(fd, reinterpret_cast<char*>(part.data()) + done, m * sizeof(Rec) - done);
-                LIMNER_CHECK(r > 0, path << ": short read");
-                done += static_cast<size_t>(r);
-              }
-              take(part.data(), m);
-              left -= m;
+            const size_t want = sl.spilled * sizeof(Rec);
+            size_t done = 0;
+            while (done < want) {
+              const ssize_t r = ::read(fd, reinterpret_cast<char*>(recs.data()) + done,
+                                       std::min<size_t>(want - done, size_t{1} << 26));
+              LIMNER_CHECK(r > 0, path << ": short read");
+              done += static_cast<size_t>(r);
             }
             ::close(fd);
             fs::remove(path);
+            at = sl.spilled;
           }
           for (size_t k = 0; k < sl.blocks.size(); ++k) {
-            take(sl.blocks[k]->recs, k + 1 == sl.blocks.size() ? sl.last_fill : kBlockRecs);
+            const size_t m = k + 1 == sl.blocks.size() ? sl.last_fill : kBlockRecs;
+            LIMNER_CHECK(at + m <= recs.size(), "tile " << id << ": more points than partitioned");
+            std::memcpy(recs.data() + at, sl.blocks[k]->recs, m * sizeof(Rec));
+            at += m;
             pool.Release(sl.blocks[k]);
           }
           sl.blocks.clear();
-          LIMNER_CHECK(at == n,
-                       "tile " << id << ": " << at << " points assembled, " << n << " partitioned");
-          TileInfo& info = infos[id];
-          info.id = tile.id;
-          info.key = sl.key;
-          info.origin = tile.origin;
-          info.bounds = sl.bounds;
-          info.point_count = n;
-          info.file = TileFileName(tile.id);
-          WriteTileFile(dir + "/" + info.file + ".tmp", tile);
-          if (lod) lod->AddTile(tile);
-          index.AddTile(info, tile);
-          std::lock_guard<std::mutex> lock(max_mutex);
-          result.max_tile_points = std::max(result.max_tile_points, n);
+          LIMNER_CHECK(at == sl.count, "tile " << id << ": " << at << " points assembled, "
+                                               << sl.count << " partitioned");
+          const Eigen::Vector3d corner(sl.key.x * s, sl.key.y * s, sl.key.z * s);
+          if (level == 0) {
+            TileData tile;
+            tile.id = first_tile[id];
+            tile.origin = corner;
+            tile.positions.resize(recs.size());
+            tile.source_index.resize(recs.size());
+            if (header.has_intensity) tile.intensity.resize(recs.size());
+            for (size_t k = 0; k < recs.size(); ++k) {
+              tile.positions[k] = Eigen::Vector3f(recs[k].x, recs[k].y, recs[k].z);
+              tile.source_index[k] = recs[k].source_index;
+              if (header.has_intensity) tile.intensity[k] = recs[k].intensity;
+            }
+            emit(tile, sl.key, sl.bounds);
+            continue;
+          }
+          // Split: one tile per occupied cell, points keep source order.
+          // Subtracting a multiple of fs from the float offsets is exact, so
+          // every world position is the same as without the split.
+          const int num_cells = __builtin_popcountll(slot_cells[id]);
+          std::vector<uint8_t>& rank = ranks[id];
+          rank.resize(recs.size());
+          std::vector<size_t> counts(num_cells, 0);
+          for (size_t k = 0; k < recs.size(); ++k) {
+            const int cell = CoarserCell(SubCellCode(recs[k], cells_per_m), level);
+            LIMNER_CHECK(slot_cells[id] >> cell & 1, "tile " << id << ": unrecorded cell");
+            rank[k] = static_cast<uint8_t>(rank_of(id, cell));
+            ++counts[rank[k]];
+          }
+          std::vector<TileData> tiles(num_cells);
+          std::vector<Eigen::Vector3f> offset(num_cells);
+          std::vector<TileKey> keys(num_cells);
+          for (int c = 0, r = 0; c < per_axis * per_axis * per_axis; ++c) {
+            if (!(slot_cells[id] >> c & 1)) continue;
+            keys[r] = final_key(id, c);
+            tiles[r].id = first_tile[id] + r;
+            tiles[r].origin = Eigen::Vector3d(keys[r].x * fs, keys[r].y * fs, keys[r].z * fs);
+            offset[r] = (tiles[r].origin - corner).cast<float>();
+            tiles[r].positions.reserve(counts[r]);
+            tiles[r].source_index.reserve(counts[r]);
+            if (header.has_intensity) tiles[r].intensity.reserve(counts[r]);
+            ++r;
+          }
+          for (size_t k = 0; k < recs.size(); ++k) {
+            TileData& t = tiles[rank[k]];
+            t.positions.push_back(Eigen::Vector3f(recs[k].x, recs[k].y, recs[k].z) -
+                                  offset[rank[k]]);
+            t.source_index.push_back(recs[k].source_index);
+            if (header.has_intensity) t.intensity.push_back(recs[k].intensity);
+          }
+          std::vector<Rec>().swap(recs);
+          for (int r = 0; r < num_cells; ++r) {
+            Eigen::AlignedBox3d bounds;
+            for (size_t k = 0; k < tiles[r].size(); ++k) bounds.extend(tiles[r].World(k));
+            // Grown by the float rounding of the offsets, so the bounds hold
+            // the input's positions too, as unsplit tiles' bounds do.
+            const double ulp = s * std::ldexp(1.0, -23);
+            bounds.min().array() -= ulp;
+            bounds.max().array() += ulp;
+            emit(tiles[r], keys[r], bounds);
+            tiles[r] = TileData();
+          }
         }
       },
       1);
+  if (level > 0) {
+    // point_tiles.bin named the read pass's slots; the j-th point of slot c
+    // in source order is the slot's j-th point, so a cursor per slot maps it
+    // to its final tile.
+    const std::string remapped = point_tiles_tmp + ".split";
+    const int in = ::open(point_tiles_tmp.c_str(), O_RDONLY | O_CLOEXEC);
+    LIMNER_CHECK(in >= 0, point_tiles_tmp << ": cannot open: " << std::strerror(errno));
+    const int out = ::open(remapped.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+    LIMNER_CHECK(out >= 0, remapped << ": cannot create: " << std::strerror(errno));
+    std::vector<size_t> cursor(slots.size(), 0);
+    std::vector<uint32_t> window(size_t{1} << 20);
+    for (uint64_t left = result.points; left > 0;) {
+      const size_t m = std::min<uint64_t>(left, window.size());
+      size_t done = 0;
+      while (done < m * sizeof(uint32_t)) {
+        const ssize_t r =
+            ::read(in, reinterpret_cast<char*>(window.data()) + done, m * sizeof(uint32_t) - done);
+        LIMNER_CHECK(r > 0, point_tiles_tmp << ": short read");
+        done += static_cast<size_t>(r);
+      }
+      for (size_t k = 0; k < m; ++k) {
+        const uint32_t slot = window[k];
+        window[k] = first_tile[slot] + ranks[slot][cursor[slot]++];
+      }
+      WriteAll(out, window.data(), m * sizeof(uint32_t), remapped);
+      left -= m;
+    }
+    ::close(in);
+    LIMNER_CHECK(::close(out) == 0, remapped << ": close failed");
+    fs::rename(remapped, point_tiles_tmp);
+  }
+  std::vector<std::vector<uint8_t>>().swap(ranks);
   std::vector<LodNode> nodes;
   if (lod) nodes = lod->Finish();
   result.lod_nodes = nodes.size();
@@ -454,7 +624,7 @@ IngestResult IngestMap(const std::string& map_path, const std::string& dir,
     }
     if (lod) WriteLodNodes(*db, lod_geometry, nodes);
     char buf[64];
-    std::snprintf(buf, sizeof(buf), "%.17g", s);
+    std::snprintf(buf, sizeof(buf), "%.17g", fs);
     SetMeta(*db, "tile_size", buf);
     std::snprintf(buf, sizeof(buf), "%.17g", options.voxel_size_m);
     SetMeta(*db, "voxel_size", buf);

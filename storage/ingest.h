@@ -21,6 +21,11 @@ namespace limner::storage {
 
 struct IngestOptions {
   double tile_size_m = 16.0;
+  // Tiles expected to hold more points are cut into 2 x 2 x 2 or 4 x 4 x 4
+  // nested tiles (one finer grid for the whole map, see IngestResult's
+  // tile_size_m), so a dense map's tiles stay small enough for the
+  // normals, the cache and the image jobs. 0: never split.
+  size_t max_tile_points = 1'000'000;
   size_t chunk_points = size_t{1} << 20;  // per ReadChunk call
   size_t buffer_mb = 64;                  // bound on buffered tile points before spilling
   double voxel_size_m = 1.0;              // spatial index occupancy resolution
@@ -39,6 +44,8 @@ struct IngestResult {
   bool restarted_incomplete = false;  // an interrupted ingest was found and discarded
   uint64_t spilled_bytes = 0;
   size_t max_tile_points = 0;
+  double tile_size_m = 0;  // of the stored tiles: options' tile_size_m / 2^split_level
+  int split_level = 0;
   double read_seconds = 0;      // streaming read + partition (+ spills)
   double finalize_seconds = 0;  // tile files, LOD, index, sync, commit
   double tiles_seconds = 0;     //   of which: assembling + writing tiles, LOD, index

@@ -732,10 +732,7 @@ void SessionStore::RunMergeJob(const JobRow& job) {
     else
       ReadCandidateSpill(spill(i), &images[i], nullptr);
   }
-  const ColoringSummary summary = coloring.Finish(&images, [&](size_t i, CandidateList* list) {
-    ImageResult ignored;
-    ReadCandidateSpill(spill(i), &ignored, list);
-  });
+  const ColoringSummary summary = coloring.Finish(&images, SpillFileLoader(spill));
   queue_->SetProgress(job.id, 0.6);
   coloring.WriteColoredPly(run_dir + "/colored.ply");
   queue_->SetProgress(job.id, 0.9);

@@ -220,11 +220,7 @@ void RunColorize(const ColorizeArgs& args) {
       " image jobs computed, " + std::to_string(num_resumed) + " resumed (" +
       std::to_string(static_cast<int>(images_ms / 1000)) + " s)");
 
-  storage::ColoringSummary summary =
-      session.Finish(&images, [&](size_t i, CandidateList* candidates) {
-        ImageResult ignored;
-        storage::ReadCandidateSpill(spill(i), &ignored, candidates);
-      });
+  storage::ColoringSummary summary = session.Finish(&images, storage::SpillFileLoader(spill));
   summary.images_ms = images_ms;
   say("colorize: finished (normalizers, scores, exposure, candidate blocks, merge) in " +
       std::to_string(static_cast<int>(summary.merge_ms / 1000)) + " s");

@@ -30,6 +30,8 @@ void AddIngestCommand(CLI::App& app) {
   cmd->add_option("map", *map, "map file (.ply, .pcd, .las)")->required();
   cmd->add_option("--data", *data, "store directory (replaced)")->required();
   cmd->add_option("--tile-size", o->tile_size_m, "tile edge in metres");
+  cmd->add_option("--max-tile-points", o->max_tile_points,
+                  "split denser tiles into 2^3 or 4^3 nested ones (0: never)");
   cmd->add_option("--buffer-mb", o->buffer_mb, "buffered points before spilling to disk");
   cmd->add_option("--voxel-size", o->voxel_size_m, "spatial index voxel edge in metres");
   cmd->add_option("--cache-mb", *cache_mb, "tile cache bound for the normals stage");
@@ -46,6 +48,8 @@ void AddIngestCommand(CLI::App& app) {
                         {"tiles", r.tiles},
                         {"lod_nodes", r.lod_nodes},
                         {"max_tile_points", r.max_tile_points},
+                        {"tile_size_m", r.tile_size_m},
+                        {"split_level", r.split_level},
                         {"restarted_incomplete", r.restarted_incomplete},
                         {"spilled_mb", r.spilled_bytes / 1048576.0},
                         {"read_seconds", r.read_seconds},

@@ -14,6 +14,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <random>
 
 #include "engine/core/bundle.h"
@@ -27,24 +28,14 @@
 #include "storage/candidate_spill.h"
 #include "storage/tile_cache.h"
 #include "storage/tile_store.h"
+#include "tests/unit/temp_dir.h"
 
 namespace limner::storage {
 namespace {
 
+using limner::testing::TempDir;
+
 namespace fs = std::filesystem;
-
-class TempDir {
- public:
-  TempDir() {
-    char tmpl[] = "/tmp/limner_coloring_XXXXXX";
-    path_ = ::mkdtemp(tmpl);
-  }
-  ~TempDir() { fs::remove_all(path_); }
-  const std::string& path() const { return path_; }
-
- private:
-  std::string path_;
-};
 
 Candidate RandomCandidate(std::mt19937& rng, uint32_t point, uint16_t image) {
   std::uniform_real_distribution<float> u(0, 1);
@@ -255,19 +246,19 @@ struct StoreRun {
 };
 
 StoreRun RunStore(const Bundle& bundle, const std::string& store_dir,
-                  const ColorizeOptions& options) {
+                  const ColorizeOptions& options, size_t finish_chunk = 0) {
   PrepareStoreOptions po;
   po.ingest.tile_size_m = 8;  // many tiles, so scenes and points span several
   PrepareColoringStore(bundle.map_path, store_dir, options, po);
   ColoringSession session(store_dir, options, 8);  // a cache far below the map
+  if (finish_chunk > 0) session.set_finish_chunk(finish_chunk);
   StoreRun run;
   std::vector<CandidateList> spilled(bundle.images.size());
   for (size_t i = 0; i < bundle.images.size(); ++i) {
     const BundleImage& im = bundle.images[i];
     run.images.push_back(session.RunImage(im, bundle.cameras.at(im.camera), i, &spilled[i]));
   }
-  run.summary =
-      session.Finish(&run.images, [&](size_t i, CandidateList* c) { *c = spilled.at(i); });
+  run.summary = session.Finish(&run.images, InMemoryLoader(&spilled));
   session.WriteColoredPly(store_dir + "/colored.ply");
   run.cloud = ReadColoredPly(store_dir + "/colored.ply");
   return run;
@@ -405,6 +396,38 @@ TEST_F(StoreVsMemory, StreamedJobSpillEqualsTheJobsList) {
                 a[k].reprojection_px == b[k].reprojection_px;
       EXPECT_EQ(same, a.size()) << "image " << i << " bound " << bound;
     }
+  }
+}
+
+std::string FileBytes(const std::string& path) {
+  std::ifstream f(path, std::ios::binary);
+  return std::string(std::istreambuf_iterator<char>(f), {});
+}
+
+// Finish holds one chunk of an image's candidates at a time; the blocks it
+// writes, and so the colors, must not depend on the chunk size.
+TEST_F(StoreVsMemory, FinishInChunksWritesTheSameBlocksAndColors) {
+  const Bundle bundle = LoadBundle(dir_->path() + "/bundle");
+  ColorizeOptions options;
+  options.refine = false;
+  const std::string whole = dir_->path() + "/store_whole", chunked = dir_->path() + "/store_chunks";
+  const StoreRun a = RunStore(bundle, whole, options);
+  const StoreRun b = RunStore(bundle, chunked, options, 997);
+  EXPECT_EQ(FileBytes(whole + "/colored.ply"), FileBytes(chunked + "/colored.ply"));
+  size_t blocks = 0, chunked_tiles = 0;
+  for (const auto& e : fs::recursive_directory_iterator(whole + "/candidates")) {
+    if (!e.is_regular_file()) continue;
+    const std::string rel = fs::relative(e.path(), whole).string();
+    ASSERT_TRUE(fs::exists(chunked + "/" + rel)) << rel;
+    ASSERT_EQ(FileBytes(e.path().string()), FileBytes(chunked + "/" + rel)) << rel;
+    ++blocks;
+    chunked_tiles += fs::file_size(e.path()) > 997 * 26;  // spans several chunks
+  }
+  EXPECT_GT(blocks, 10u);
+  EXPECT_GT(chunked_tiles, 0u) << "no block needed more than one chunk";
+  for (size_t i = 0; i < a.images.size(); ++i) {
+    EXPECT_EQ(a.images[i].points_colored, b.images[i].points_colored);
+    EXPECT_EQ(a.images[i].exposure_gain, b.images[i].exposure_gain);
   }
 }
 

@@ -9,9 +9,12 @@
 #include <random>
 
 #include "engine/core/check.h"
+#include "tests/unit/temp_dir.h"
 
 namespace limner {
 namespace {
+
+using limner::testing::TempDir;
 
 namespace fs = std::filesystem;
 
@@ -38,26 +41,6 @@ void ExpectError(Fn fn, std::initializer_list<std::string> fragments) {
       EXPECT_NE(what.find(f), std::string::npos) << "message: " << what << "\nmissing: " << f;
   }
 }
-
-class TempDir {
- public:
-  TempDir() {
-    std::string pattern = (fs::temp_directory_path() / "limner_pose_io_XXXXXX").string();
-    path_ = mkdtemp(pattern.data());
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path_, ec);
-  }
-  std::string Write(const std::string& name, const std::string& text) const {
-    const fs::path p = path_ / name;
-    std::ofstream(p, std::ios::binary) << text;
-    return p.string();
-  }
-
- private:
-  fs::path path_;
-};
 
 // ---- image_poses.txt ----
 

@@ -29,24 +29,14 @@
 #include "storage/spatial_index.h"
 #include "storage/tile_cache.h"
 #include "storage/tile_normals.h"
+#include "tests/unit/temp_dir.h"
 
 namespace limner::storage {
 namespace {
 
+using limner::testing::TempDir;
+
 namespace fs = std::filesystem;
-
-class TempDir {
- public:
-  TempDir() {
-    char tmpl[] = "/tmp/limner_tile_store_XXXXXX";
-    path_ = ::mkdtemp(tmpl);
-  }
-  ~TempDir() { fs::remove_all(path_); }
-  std::string operator/(const std::string& name) const { return path_ + "/" + name; }
-
- private:
-  std::string path_;
-};
 
 // A small street: ground, two facades and a few boxes, so tiles hold
 // points at several heights and normals are well defined.
@@ -225,6 +215,37 @@ TEST_P(IngestFormats, TilesGiveBackEveryPoint) {
 INSTANTIATE_TEST_SUITE_P(AllFormats, IngestFormats,
                          ::testing::Values(Fixture::kPlyBinary, Fixture::kPlyAscii,
                                            Fixture::kPcdAscii, Fixture::kLas));
+
+// A dense map is cut into nested finer tiles without a second read: the
+// same points at bitwise the same world positions, the point map rewritten.
+TEST(Ingest, SplitsDenseTilesIntoNestedOnes) {
+  TempDir tmp;
+  const Eigen::Vector3d offset(500000.0, 4000000.0, 120.0);
+  const PointCloud cloud = MakeStreet(60000, offset, 3);
+  const std::string path = tmp / "map.ply";
+  WritePointCloudPly(path, cloud, /*double_precision=*/true);
+  IngestOptions whole = SmallOptions();
+  whole.max_tile_points = 0;
+  const IngestResult a = IngestMap(path, tmp / "whole", whole);
+  EXPECT_EQ(a.split_level, 0);
+  IngestOptions split = SmallOptions();
+  split.max_tile_points = a.max_tile_points / 6;
+  const IngestResult b = IngestMap(path, tmp / "split", split);
+  EXPECT_GE(b.split_level, 1);
+  EXPECT_DOUBLE_EQ(b.tile_size_m, 16.0 / (1 << b.split_level));
+  EXPECT_GT(b.tiles, a.tiles);
+  EXPECT_LT(b.max_tile_points, a.max_tile_points);
+  const TileStore sa(tmp / "whole"), sb(tmp / "split");
+  EXPECT_DOUBLE_EQ(sb.tile_size(), b.tile_size_m);
+  ExpectStoreHolds(sb, cloud, 1e-4);
+  std::vector<Eigen::Vector3d> wa(cloud.size()), wb(cloud.size());
+  for (const TileStore* st : {&sa, &sb})
+    for (const TileInfo& info : st->tiles()) {
+      const TileData t = st->ReadTile(info.id);
+      for (size_t i = 0; i < t.size(); ++i) (st == &sa ? wa : wb)[t.source_index[i]] = t.World(i);
+    }
+  for (size_t i = 0; i < cloud.size(); ++i) ASSERT_EQ(wa[i], wb[i]) << "point " << i;
+}
 
 TEST(TileStore, UtmCoordinatesKeepMillimetres) {
   TempDir tmp;
