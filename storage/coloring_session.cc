@@ -274,20 +274,33 @@ ColoringSession::~ColoringSession() = default;
 
 uint64_t ColoringSession::points() const { return store_->point_count(); }
 
-ImageResult ColoringSession::RunImage(const BundleImage& image, const Camera& camera, size_t index,
-                                      CandidateList* candidates) const {
+template <typename Output>
+ImageResult ColoringSession::RunImageAlone(const BundleImage& image, const Camera& camera,
+                                           size_t index, Output output) const {
   const StoreSceneSource scenes(*store_, *index_, cache_.get(), origin_);
-  ImageResult r = RunImageJob(scenes, image, camera, index, options_, candidates);
+  const bool huge =
+      options_.max_scene_points > 0 &&
+      scenes.EstimatePoints(camera, image.world_from_camera_coarse,
+                            AlignmentSceneOptions(options_)) > options_.max_scene_points;
+  std::unique_lock<std::shared_mutex> alone(huge_job_mutex_, std::defer_lock);
+  std::shared_lock<std::shared_mutex> shared(huge_job_mutex_, std::defer_lock);
+  if (huge)
+    alone.lock();
+  else
+    shared.lock();
+  ImageResult r = RunImageJob(scenes, image, camera, index, options_, output);
   ReleaseFreedMemory();
   return r;
 }
 
 ImageResult ColoringSession::RunImage(const BundleImage& image, const Camera& camera, size_t index,
+                                      CandidateList* candidates) const {
+  return RunImageAlone(image, camera, index, candidates);
+}
+
+ImageResult ColoringSession::RunImage(const BundleImage& image, const Camera& camera, size_t index,
                                       const CandidateSink& sink) const {
-  const StoreSceneSource scenes(*store_, *index_, cache_.get(), origin_);
-  ImageResult r = RunImageJob(scenes, image, camera, index, options_, sink);
-  ReleaseFreedMemory();
-  return r;
+  return RunImageAlone<const CandidateSink&>(image, camera, index, sink);
 }
 
 ColoringSummary ColoringSession::Finish(std::vector<ImageResult>* images,

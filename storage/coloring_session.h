@@ -25,6 +25,7 @@
 #include <cstdint>
 #include <functional>
 #include <memory>
+#include <shared_mutex>
 #include <string>
 #include <vector>
 
@@ -147,6 +148,10 @@ class ColoringSession {
   Provenance Lookup(uint32_t source_index) const;
 
  private:
+  template <typename Output>
+  ImageResult RunImageAlone(const BundleImage& image, const Camera& camera, size_t index,
+                            Output output) const;
+
   ColorizeOptions options_;
   std::unique_ptr<TileStore> store_;
   std::unique_ptr<SpatialIndex> index_;
@@ -154,6 +159,10 @@ class ColoringSession {
   std::unique_ptr<CandidateStore> candidates_;
   Eigen::Vector3d origin_ = Eigen::Vector3d::Zero();  // the scenes' origin, as in memory
   double normals_ms_ = 0;
+  // Jobs whose scene exceeds options.max_scene_points hold it exclusively:
+  // two of them at once would each bring a huge scene's working set on top
+  // of the cache; ordinary jobs share it and run in parallel.
+  mutable std::shared_mutex huge_job_mutex_;
   size_t finish_chunk_ = size_t{8} << 20;
 };
 
