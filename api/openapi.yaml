@@ -11,8 +11,8 @@ info:
     daemon's log line for the request. CORS is open (`*`); OPTIONS on any path
     answers the preflight with 204. Upload bodies are raw (not multipart) and
     limited per route, with or without Content-Length (413 past the limit).
-    Viewers read a session's map from the tile routes (`/tiles/hierarchy.json`,
-    `/tiles/nodes/{key}.bin`), which answer 404 `no_tile_store` until the
+    Viewers read a session's map from the tile routes (`/tiles/hierarchy/{key}.bin`
+    or `/tiles/hierarchy.json`, `/tiles/nodes/{key}.bin`), which answer 404 `no_tile_store` until the
     session's tile store exists; `GET /` serves the web viewer.
 servers:
   - url: http://127.0.0.1:8080
@@ -404,13 +404,61 @@ paths:
           content:
             application/json:
               schema: {$ref: '#/components/schemas/Error'}
+  /api/v1/sessions/{sid}/tiles/hierarchy/{key}.bin:
+    parameters:
+      - $ref: '#/components/parameters/sid'
+      - name: key
+        in: path
+        required: true
+        description: A chunk root, a node key D-X-Y-Z with D a multiple of 4 (start with 0-0-0-0)
+        schema: {type: string, pattern: '^[0-9]+-[0-9]+-[0-9]+-[0-9]+$'}
+    get:
+      summary: One chunk of the LOD octree (what the viewer loads instead of hierarchy.json)
+      description: |
+        hierarchy.json lists every node (3.6 MB for a 100 M point map); a
+        chunk holds the nodes of 5 levels below a chunk root (depth D to D +
+        4), as Potree 2.0's hierarchy.bin does. Nodes of the last level that
+        have children are proxies: their children come in the chunk rooted
+        at them (which repeats them as its first record). A viewer loads
+        0-0-0-0 and fetches a proxy's chunk only when it refines that node.
+        Little endian. Header (88 bytes): `char magic[4] = "LMH1"`, `u32 n`
+        (records), `u32 record_bytes = 40`, `u32 header_bytes = 88`,
+        `f64 cube_origin[3]`, `f64 cube_size`, `u32 grid` (root spacing =
+        cube_size / grid), `u32 levels = 4`, `u64 identity` (of the ingest;
+        changes on re-ingest), `u64 points` (whole map), `u32 nodes` (whole
+        map), `u32 tiles`, `u32 colored_tiles`, `u32 reserved`. Then n
+        records of 40 bytes, breadth first from the root, each node's
+        children in increasing octant order (octant = (x & 1) << 2 | (y & 1)
+        << 1 | (z & 1)), so keys follow from the root key and the masks:
+        `u8 type` (0 inner, 1 leaf, 2 proxy), `u8 child_mask`,
+        `u16 reserved`, `u32 points`, `u64 version` (as 16 hex digits: the
+        node's `version` in hierarchy.json and the `v` of its node URL),
+        `f32 bounds[6]` (tight bounds relative to cube_origin: min xyz, max
+        xyz). ETag (of the content: versions change while the session
+        processes) + `Cache-Control: no-cache`; If-None-Match answers 304.
+        gzip when accepted and it pays.
+      responses:
+        '200':
+          description: The chunk
+          headers:
+            ETag: {schema: {type: string}}
+          content:
+            application/octet-stream:
+              schema: {type: string, format: binary}
+        '304': {description: Not modified (If-None-Match matched)}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '404':
+          description: Unknown session, `no_tile_store`, `no_lod`, or `not_found` (no node has the key, or its depth is not a multiple of 4)
+          content:
+            application/json:
+              schema: {$ref: '#/components/schemas/Error'}
   /api/v1/sessions/{sid}/tiles/nodes/{key}.bin:
     parameters:
       - $ref: '#/components/parameters/sid'
       - name: key
         in: path
         required: true
-        description: Node key D-X-Y-Z from hierarchy.json
+        description: Node key D-X-Y-Z from hierarchy.json or a hierarchy chunk
         schema: {type: string, pattern: '^[0-9]+-[0-9]+-[0-9]+-[0-9]+$'}
     get:
       summary: One LOD node's points, compact binary, colored in one merge mode
@@ -461,6 +509,71 @@ paths:
               schema: {type: string, format: binary}
         '206': {description: The requested byte range}
         '304': {description: Not modified (If-None-Match matched)}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '404': {$ref: '#/components/responses/NotFound'}
+  /api/v1/sessions/{sid}/potree/metadata.json:
+    parameters:
+      - $ref: '#/components/parameters/sid'
+    get:
+      summary: "The session in the Potree 2.0 layout, metadata.json"
+      description: |
+        So existing Potree (2.0) viewers open a session: point them at this
+        URL. `encoding` DEFAULT, attributes `position` (int32 x 3; world =
+        offset + value * scale, scale 0.001, offset = the octree cube's
+        minimum corner) and `rgb` (uint16 x 3, the 8-bit colors * 257);
+        `hierarchy.stepSize` 4. Fixed per ingest; ETag + no-cache.
+      responses:
+        '200':
+          description: Potree 2.0 metadata
+          content:
+            application/json:
+              schema: {type: object}
+        '304': {description: Not modified (If-None-Match matched)}
+        '404': {$ref: '#/components/responses/NotFound'}
+  /api/v1/sessions/{sid}/potree/hierarchy.bin:
+    parameters:
+      - $ref: '#/components/parameters/sid'
+    get:
+      summary: "The session in the Potree 2.0 layout, hierarchy.bin"
+      description: |
+        Potree 2.0 records of 22 bytes (`u8 type` 0 inner / 1 leaf / 2 proxy,
+        `u8 child_mask`, `u32 num_points`, `u64 byte_offset`, `u64 byte_size`),
+        in the chunks of `/tiles/hierarchy/{key}.bin` (the first chunk,
+        `firstChunkSize` bytes at offset 0, is the root's). A proxy's offset
+        and size address its chunk here; other nodes' address their points
+        in octree.bin. Range requests get 206. Fixed per ingest.
+      responses:
+        '200':
+          description: hierarchy.bin
+          content:
+            application/octet-stream:
+              schema: {type: string, format: binary}
+        '206': {description: The requested byte range}
+        '304': {description: Not modified (If-None-Match matched)}
+        '404': {$ref: '#/components/responses/NotFound'}
+  /api/v1/sessions/{sid}/potree/octree.bin:
+    parameters:
+      - $ref: '#/components/parameters/sid'
+    get:
+      summary: "The session in the Potree 2.0 layout, octree.bin"
+      description: |
+        The nodes in the order of the node table, 18 bytes a point (int32
+        x y z, uint16 r g b, interleaved), encoded from the current colors
+        in `mode` as they are read: Potree asks for one node per Range
+        request (206); without Range the whole map streams (18 bytes a
+        point). `Cache-Control: no-cache` (colors change while processing).
+      parameters:
+        - name: mode
+          in: query
+          required: false
+          schema: {type: string, enum: [reliability, first, mean], default: reliability}
+      responses:
+        '200':
+          description: octree.bin
+          content:
+            application/octet-stream:
+              schema: {type: string, format: binary}
+        '206': {description: The requested byte range}
         '400': {$ref: '#/components/responses/BadRequest'}
         '404': {$ref: '#/components/responses/NotFound'}
   /api/v1/sessions/{sid}/images/{name}/crop:

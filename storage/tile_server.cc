@@ -5,6 +5,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <cstring>
@@ -204,6 +205,9 @@ struct TileServer::Versions {
   size_t colored_tiles = 0;
   mutable std::string hierarchy;  // JSON, filled on first request
   mutable std::mutex hierarchy_mutex;
+  // Encoded hierarchy chunks by root key, filled on request.
+  mutable std::unordered_map<std::string, std::shared_ptr<const std::string>> chunks;
+  mutable std::mutex chunks_mutex;
 };
 
 struct TileServer::TileColors {
@@ -225,6 +229,64 @@ struct TileServer::TileGeometry {
   std::unordered_map<uint64_t, uint32_t> tile_of_node;  // at the tile depth
   std::unordered_map<uint64_t, Eigen::AlignedBox3d> coarse_bounds;
 };
+
+namespace {
+
+// The node cube clipped to the bounds of the points of the tiles it covers:
+// a street map's cubes are mostly air, and the viewer culls and ranks
+// nodes by these.
+Eigen::AlignedBox3d TightBounds(const LodGeometry& g,
+                                const std::unordered_map<uint64_t, Eigen::AlignedBox3d>& coarse,
+                                const LodNode& n) {
+  const double size = g.NodeSize(n.depth);
+  const Eigen::Vector3d lo = g.cube_origin + Eigen::Vector3d(n.x, n.y, n.z) * size;
+  const Eigen::AlignedBox3d cube(lo, lo + Eigen::Vector3d::Constant(size));
+  Eigen::AlignedBox3d tight = cube;
+  const int s = std::max(0, n.depth - g.tile_depth);
+  const int d = std::min(n.depth, g.tile_depth);
+  const auto it = coarse.find(PackNode(d, n.x >> s, n.y >> s, n.z >> s));
+  if (it != coarse.end()) tight = cube.intersection(it->second);
+  if (tight.isEmpty()) tight = cube;
+  return tight;
+}
+
+}  // namespace
+
+// Parent-child links of the node table in octant order, for hierarchy
+// chunks: built once per ingest (a few ms for 25 k nodes).
+struct TileServer::Tree {
+  std::vector<std::array<int32_t, 8>> children;  // node index per octant, -1 = none
+  std::vector<std::array<float, 6>> bounds;      // tight, relative to cube_origin
+  std::unordered_map<uint64_t, uint32_t> index;  // PackNode -> node index
+};
+
+const TileServer::Tree& TileServer::tree() {
+  std::call_once(tree_once_, [this] {
+    auto t = std::make_unique<Tree>();
+    const LodGeometry& g = lod_->geometry();
+    const auto& nodes = lod_->nodes();
+    t->children.assign(nodes.size(), {-1, -1, -1, -1, -1, -1, -1, -1});
+    t->bounds.resize(nodes.size());
+    for (size_t i = 0; i < nodes.size(); ++i) {
+      const LodNode& n = nodes[i];
+      t->index[PackNode(n.depth, n.x, n.y, n.z)] = uint32_t(i);
+      const Eigen::AlignedBox3d b = TightBounds(g, geo_->coarse_bounds, n);
+      for (int a = 0; a < 3; ++a) {
+        t->bounds[i][a] = float(b.min()[a] - g.cube_origin[a]);
+        t->bounds[i][3 + a] = float(b.max()[a] - g.cube_origin[a]);
+      }
+    }
+    for (size_t i = 0; i < nodes.size(); ++i) {
+      const LodNode& n = nodes[i];
+      if (n.depth == 0) continue;
+      const auto it = t->index.find(PackNode(n.depth - 1, n.x >> 1, n.y >> 1, n.z >> 1));
+      if (it == t->index.end()) continue;
+      t->children[it->second][((n.x & 1) << 2) | ((n.y & 1) << 1) | (n.z & 1)] = int32_t(i);
+    }
+    tree_ = std::move(t);
+  });
+  return *tree_;
+}
 
 std::string TileServer::StoreIdentity(const std::string& dir) {
   const uint64_t v = FileVersion(dir + "/lod/refs.bin");
@@ -375,7 +437,7 @@ std::string TileServer::HierarchyJson() {
   if (!v->hierarchy.empty()) return v->hierarchy;
 
   const LodGeometry& g = lod_->geometry();
-  const TileGeometry* geo = geo_.get();
+  const TileGeometry& geo = *geo_;
   const auto& nodes = lod_->nodes();
   std::unordered_map<uint64_t, size_t> index;
   for (size_t i = 0; i < nodes.size(); ++i)
@@ -403,17 +465,8 @@ std::string TileServer::HierarchyJson() {
   nlohmann::json list = nlohmann::json::array();
   for (size_t i = 0; i < nodes.size(); ++i) {
     const LodNode& n = nodes[i];
-    const double size = g.NodeSize(n.depth);
-    const Eigen::Vector3d lo = g.cube_origin + Eigen::Vector3d(n.x, n.y, n.z) * size;
-    Eigen::AlignedBox3d cube(lo, lo + Eigen::Vector3d::Constant(size));
-    Eigen::AlignedBox3d tight = cube;
-    const int s = std::max(0, n.depth - g.tile_depth);
-    const int d = std::min(n.depth, g.tile_depth);
-    const auto it = geo->coarse_bounds.find(PackNode(d, n.x >> s, n.y >> s, n.z >> s));
-    if (it != geo->coarse_bounds.end()) tight = cube.intersection(it->second);
-    if (tight.isEmpty()) tight = cube;
     nlohmann::json node = {{"key", n.Key()}, {"points", n.num_points}};
-    AppendBox(&node["bounds"], tight);
+    AppendBox(&node["bounds"], TightBounds(g, geo.coarse_bounds, n));
     nlohmann::json kids = nlohmann::json::array();
     for (size_t c : children[i]) kids.push_back(nodes[c].Key());
     node["children"] = std::move(kids);
@@ -423,6 +476,196 @@ std::string TileServer::HierarchyJson() {
   out["nodes"] = std::move(list);
   v->hierarchy = out.dump();
   return v->hierarchy;
+}
+
+// Breadth first: a node's children follow each other in octant order, so
+// a reader assigns keys from the masks alone (Potree 2.0 reads its
+// hierarchy.bin chunks the same way).
+std::vector<uint32_t> TileServer::ChunkOrder(uint32_t root_index) {
+  const Tree& t = tree();
+  const auto& nodes = lod_->nodes();
+  std::vector<uint32_t> order{root_index};
+  const int last = nodes[root_index].depth + kChunkLevels;
+  for (size_t k = 0; k < order.size(); ++k) {
+    const uint32_t i = order[k];
+    if (nodes[i].depth == last) continue;
+    for (int32_t c : t.children[i])
+      if (c >= 0) order.push_back(uint32_t(c));
+  }
+  return order;
+}
+
+std::shared_ptr<const std::string> TileServer::HierarchyChunk(const std::string& key) {
+  const LodNode* root = lod_->Find(key);
+  if (!root || root->depth % kChunkLevels != 0)
+    throw NotFound("no hierarchy chunk '" + key + "': chunks start at nodes of depth 0, " +
+                   std::to_string(kChunkLevels) + ", " + std::to_string(2 * kChunkLevels) +
+                   ", ... of this session's tile store");
+  const auto v = CurrentVersions();
+  {
+    std::lock_guard<std::mutex> lock(v->chunks_mutex);
+    const auto it = v->chunks.find(key);
+    if (it != v->chunks.end()) return it->second;
+  }
+  const Tree& t = tree();
+  const LodGeometry& g = lod_->geometry();
+  const auto& nodes = lod_->nodes();
+  const uint32_t root_index = uint32_t(root - nodes.data());
+  const int last = root->depth + kChunkLevels;
+  const std::vector<uint32_t> order = ChunkOrder(root_index);
+  auto body =
+      std::make_shared<std::string>(kChunkHeaderBytes + kChunkRecordBytes * order.size(), '\0');
+  char* p = body->data();
+  std::memcpy(p, "LMH1", 4);
+  const uint32_t head[3] = {uint32_t(order.size()), kChunkRecordBytes, kChunkHeaderBytes};
+  std::memcpy(p + 4, head, 12);
+  const double geom[4] = {g.cube_origin.x(), g.cube_origin.y(), g.cube_origin.z(), g.cube_size};
+  std::memcpy(p + 16, geom, 32);
+  const uint32_t grid[2] = {uint32_t(g.grid), uint32_t(kChunkLevels)};
+  std::memcpy(p + 48, grid, 8);
+  const uint64_t totals[2] = {std::stoull(identity_, nullptr, 16), store_->point_count()};
+  std::memcpy(p + 56, totals, 16);
+  const uint32_t counts[3] = {uint32_t(nodes.size()), uint32_t(store_->tiles().size()),
+                              uint32_t(v->colored_tiles)};
+  std::memcpy(p + 72, counts, 12);
+  for (size_t k = 0; k < order.size(); ++k) {
+    const uint32_t i = order[k];
+    const LodNode& n = nodes[i];
+    char* r = p + kChunkHeaderBytes + kChunkRecordBytes * k;
+    uint8_t mask = 0;
+    for (int o = 0; o < 8; ++o)
+      if (t.children[i][o] >= 0) mask |= uint8_t(1u << o);
+    r[0] = char(mask == 0 ? 1 : n.depth == last ? 2 : 0);
+    r[1] = char(mask);
+    std::memcpy(r + 4, &n.num_points, 4);
+    const uint64_t version = std::stoull(VersionOf(n, *v), nullptr, 16);
+    std::memcpy(r + 8, &version, 8);
+    std::memcpy(r + 16, t.bounds[i].data(), 24);
+  }
+  std::lock_guard<std::mutex> lock(v->chunks_mutex);
+  return v->chunks.emplace(key, std::move(body)).first->second;
+}
+
+const TileServer::PotreeLayout& TileServer::Potree() {
+  std::call_once(potree_once_, [this] {
+    auto out = std::make_unique<PotreeLayout>();
+    const Tree& t = tree();
+    const LodGeometry& g = lod_->geometry();
+    const auto& nodes = lod_->nodes();
+    // octree.bin: the nodes in table order, kPotreeBytesPerPoint a point.
+    out->offsets.resize(nodes.size() + 1, 0);
+    for (size_t i = 0; i < nodes.size(); ++i)
+      out->offsets[i + 1] = out->offsets[i] + uint64_t(nodes[i].num_points) * kPotreeBytesPerPoint;
+    // hierarchy.bin: chunk 0-0-0-0 first, then the proxies' chunks in the
+    // order they are found; a proxy record points at its chunk.
+    std::vector<std::vector<uint32_t>> chunks;
+    std::unordered_map<uint32_t, size_t> chunk_of;  // chunk root node -> chunk
+    chunks.push_back(ChunkOrder(0));
+    chunk_of[0] = 0;
+    int max_depth = 0;
+    for (size_t c = 0; c < chunks.size(); ++c)
+      for (size_t k = 1; k < chunks[c].size(); ++k) {
+        const uint32_t i = chunks[c][k];
+        max_depth = std::max(max_depth, nodes[i].depth);
+        const bool proxy = nodes[i].depth % kChunkLevels == 0 &&
+                           std::any_of(t.children[i].begin(), t.children[i].end(),
+                                       [](int32_t x) { return x >= 0; });
+        if (proxy && !chunk_of.count(i)) {
+          chunk_of[i] = chunks.size();
+          chunks.push_back(ChunkOrder(i));
+        }
+      }
+    std::vector<uint64_t> chunk_offset(chunks.size() + 1, 0);
+    for (size_t c = 0; c < chunks.size(); ++c)
+      chunk_offset[c + 1] = chunk_offset[c] + kPotreeRecordBytes * chunks[c].size();
+    out->hierarchy.assign(chunk_offset.back(), '\0');
+    for (size_t c = 0; c < chunks.size(); ++c)
+      for (size_t k = 0; k < chunks[c].size(); ++k) {
+        const uint32_t i = chunks[c][k];
+        char* r = out->hierarchy.data() + chunk_offset[c] + kPotreeRecordBytes * k;
+        uint8_t mask = 0;
+        for (int o = 0; o < 8; ++o)
+          if (t.children[i][o] >= 0) mask |= uint8_t(1u << o);
+        const auto proxy = k > 0 ? chunk_of.find(i) : chunk_of.end();
+        uint64_t where[2] = {out->offsets[i], out->offsets[i + 1] - out->offsets[i]};
+        uint8_t type = mask == 0 ? 1 : 0;
+        if (proxy != chunk_of.end()) {
+          type = 2;
+          where[0] = chunk_offset[proxy->second];
+          where[1] = chunk_offset[proxy->second + 1] - chunk_offset[proxy->second];
+        }
+        r[0] = char(type);
+        r[1] = char(mask);
+        std::memcpy(r + 2, &nodes[i].num_points, 4);
+        std::memcpy(r + 6, where, 16);
+      }
+    const Eigen::Vector3d lo = g.cube_origin;
+    const Eigen::Vector3d hi = lo + Eigen::Vector3d::Constant(g.cube_size);
+    const nlohmann::json box = {{"min", {lo.x(), lo.y(), lo.z()}},
+                                {"max", {hi.x(), hi.y(), hi.z()}}};
+    nlohmann::json m = {
+        {"version", "2.0"},
+        {"name", "limner"},
+        {"description", "Limner tile store " + identity_ + ", colors in the reliability merge"},
+        {"points", store_->point_count()},
+        {"projection", ""},
+        {"hierarchy",
+         {{"firstChunkSize", chunk_offset[1]}, {"stepSize", kChunkLevels}, {"depth", max_depth}}},
+        {"offset", {lo.x(), lo.y(), lo.z()}},
+        {"scale", {kPotreeScale, kPotreeScale, kPotreeScale}},
+        {"spacing", g.Spacing(0)},
+        {"boundingBox", box},
+        {"encoding", "DEFAULT"},
+        {"attributes",
+         {{{"name", "position"},
+           {"description", ""},
+           {"size", 12},
+           {"numElements", 3},
+           {"elementSize", 4},
+           {"type", "int32"},
+           {"min", box["min"]},
+           {"max", box["max"]}},
+          {{"name", "rgb"},
+           {"description", ""},
+           {"size", 6},
+           {"numElements", 3},
+           {"elementSize", 2},
+           {"type", "uint16"},
+           {"min", {0, 0, 0}},
+           {"max", {65535, 65535, 65535}}}}}};
+    out->metadata = m.dump(2);
+    potree_ = std::move(out);
+  });
+  return *potree_;
+}
+
+std::string TileServer::PotreeNode(size_t index, MergeMode mode) {
+  const auto& nodes = lod_->nodes();
+  LIMNER_CHECK(index < nodes.size(), "no node " << index);
+  const auto node = Node(nodes[index].Key(), mode);
+  const std::string& b = node->body;
+  uint32_t n = 0;
+  double o[4];
+  std::memcpy(&n, b.data() + 4, 4);
+  std::memcpy(o, b.data() + 16, 32);
+  const NodeLayout layout(n);
+  const double offset[3] = {lod_->geometry().cube_origin.x(), lod_->geometry().cube_origin.y(),
+                            lod_->geometry().cube_origin.z()};
+  std::string out(size_t(n) * kPotreeBytesPerPoint, '\0');
+  for (uint32_t k = 0; k < n; ++k) {
+    uint16_t q[3];
+    std::memcpy(q, b.data() + layout.pos + 6 * size_t(k), 6);
+    int32_t xyz[3];
+    for (int a = 0; a < 3; ++a)
+      xyz[a] = int32_t(std::llround((o[a] + q[a] * o[3] - offset[a]) / kPotreeScale));
+    const auto* rgb = reinterpret_cast<const uint8_t*>(b.data() + layout.rgb + 3 * size_t(k));
+    // 8-bit colors as 16-bit (x 257: 255 -> 65535), which Potree expects.
+    const uint16_t rgb16[3] = {uint16_t(rgb[0] * 257), uint16_t(rgb[1] * 257),
+                               uint16_t(rgb[2] * 257)};
+    std::memcpy(&out[size_t(k) * kPotreeBytesPerPoint], xyz, 12);
+    std::memcpy(&out[size_t(k) * kPotreeBytesPerPoint + 12], rgb16, 6);
+  }
+  return out;
 }
 
 std::string TileServer::NodeVersion(const std::string& key) {

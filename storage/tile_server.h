@@ -30,6 +30,38 @@
 // otherwise encodes it and writes the file. The version in the name is the
 // one computed before the colors were read, so a file never holds colors
 // older than its name says.
+//
+// Hierarchy chunks (HierarchyChunk): hierarchy.json lists every node (3.6 MB
+// for a 100 M point map), which a first frame cannot wait for. A chunk holds
+// the nodes of kChunkLevels + 1 levels below a chunk root (a node whose depth
+// is a multiple of kChunkLevels), as Potree 2.0's hierarchy.bin does; nodes
+// of its last level that have children are proxies, whose children come in
+// the chunk rooted at them. A viewer starts from chunk 0-0-0-0 and fetches a
+// proxy's chunk only when it wants to refine that node.
+// Chunk format (little endian), kChunkFormatVersion 1:
+//   0   char[4]  magic "LMH1"
+//   4   u32      records n
+//   8   u32      record bytes (40)
+//   12  u32      header bytes (88)
+//   16  f64[3]   cube_origin (world frame)
+//   40  f64      cube_size; root spacing = cube_size / grid
+//   48  u32      grid
+//   52  u32      levels per chunk (kChunkLevels)
+//   56  u64      identity of the ingest (TileServer::identity(), as a number)
+//   64  u64      points of the whole map
+//   72  u32      nodes of the whole map
+//   76  u32      tiles
+//   80  u32      colored tiles
+//   84  u32      reserved (0)
+//   88  records, breadth first from the chunk root, each node's children in
+//       increasing octant order (octant = (x & 1) << 2 | (y & 1) << 1 | (z & 1),
+//       Potree's), so keys follow from the root's key and the child masks:
+//   +0  u8       type: 0 inner (children in this chunk), 1 leaf, 2 proxy
+//   +1  u8       child mask (bit = octant)
+//   +2  u16      reserved (0)
+//   +4  u32      points
+//   +8  u64      version (hex of it = the node's version in hierarchy.json)
+//   +16 f32[6]   tight bounds relative to cube_origin: min xyz, max xyz
 #pragma once
 
 #include <atomic>
@@ -53,6 +85,13 @@ struct LodNode;
 
 constexpr int kNodeFormatVersion = 1;
 constexpr uint16_t kNoImage = 0xFFFF;
+constexpr int kChunkFormatVersion = 1;
+constexpr int kChunkLevels = 4;
+constexpr uint32_t kChunkHeaderBytes = 88;
+constexpr uint32_t kChunkRecordBytes = 40;
+constexpr uint32_t kPotreeRecordBytes = 22;
+constexpr uint32_t kPotreeBytesPerPoint = 18;  // int32 x 3 + uint16 x 3
+constexpr double kPotreeScale = 0.001;
 
 struct TileServerOptions {
   size_t node_cache_bytes = 64u << 20;   // encoded nodes
@@ -108,6 +147,27 @@ class TileServer {
   // tile_depth}, "points", "colored_tiles", "modes", "nodes": [{key, points,
   // bounds, children, version}]} with the current versions.
   std::string HierarchyJson();
+  // The chunk rooted at `key` (format above) with the current versions;
+  // cached per versions snapshot. Throws NotFound when no node has the key
+  // or its depth is not a multiple of kChunkLevels.
+  std::shared_ptr<const std::string> HierarchyChunk(const std::string& key);
+  // The session in the Potree 2.0 layout (metadata.json, hierarchy.bin,
+  // octree.bin) so existing Potree viewers can open it. hierarchy.bin uses
+  // the chunks above (kChunkLevels levels, proxies) as Potree's 22-byte
+  // records (type u8, childMask u8, numPoints u32, byteOffset u64, byteSize
+  // u64); octree.bin is the nodes in table order, each point int32 x y z
+  // (world = offset + v * kPotreeScale, offset = cube_origin) then rgb u16
+  // x 3, interleaved. Fixed per ingest, so computed once; node bytes come
+  // from Node() in one merge mode (PotreeNode).
+  struct PotreeLayout {
+    std::string metadata;           // metadata.json
+    std::string hierarchy;          // hierarchy.bin
+    std::vector<uint64_t> offsets;  // octree.bin offset of node i; back() = size
+  };
+  const PotreeLayout& Potree();
+  // octree.bin bytes of node `index` (in lod nodes() order).
+  std::string PotreeNode(size_t index, MergeMode mode);
+
   // The node's current version (the same in every mode: it changes with
   // the colors of the tiles the node covers), or "" when no node has the key.
   std::string NodeVersion(const std::string& key);
@@ -131,6 +191,11 @@ class TileServer {
   struct Versions;      // colors versions per tile and coarse node
   struct TileColors;    // one tile's colors in one mode, ready to copy
   struct TileGeometry;  // fixed per ingest: tile of each node, tight bounds
+  struct Tree;          // fixed per ingest: children in octant order, tight bounds
+  const Tree& tree();
+  std::vector<uint32_t> ChunkOrder(uint32_t root_index);  // breadth first
+  std::once_flag potree_once_;
+  std::unique_ptr<PotreeLayout> potree_;
   std::shared_ptr<const Versions> CurrentVersions();
   std::shared_ptr<const EncodedNode> Encode(const LodNode& node, MergeMode mode,
                                             const Versions& versions);
@@ -165,6 +230,8 @@ class TileServer {
   bool gate_stable_ = false;
   int64_t last_scan_ns_ = 0;
   std::unique_ptr<TileGeometry> geo_;
+  std::once_flag tree_once_;
+  std::unique_ptr<Tree> tree_;
 
   mutable std::mutex cache_mutex_;
   struct CacheEntry;

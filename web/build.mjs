@@ -1,13 +1,16 @@
 // Bundles src/main.js (three.js from node_modules) into dist/assets/ and
 // copies the page. `node build.mjs --watch` rebuilds on change.
+// LIMNER_WEB_OUT=DIR builds into DIR instead of dist/ (a second checkout
+// state beside one a running daemon serves).
 import * as esbuild from 'esbuild';
 import { copyFileSync, mkdirSync, rmSync } from 'node:fs';
 
 const watch = process.argv.includes('--watch');
-rmSync('dist', { recursive: true, force: true });
-mkdirSync('dist/assets', { recursive: true });
-copyFileSync('src/index.html', 'dist/index.html');
-copyFileSync('src/style.css', 'dist/assets/style.css');
+const out = process.env.LIMNER_WEB_OUT || 'dist';
+rmSync(out, { recursive: true, force: true });
+mkdirSync(`${out}/assets`, { recursive: true });
+copyFileSync('src/index.html', `${out}/index.html`);
+copyFileSync('src/style.css', `${out}/assets/style.css`);
 const options = {
   entryPoints: ['src/main.js'],
   bundle: true,
@@ -15,7 +18,7 @@ const options = {
   target: ['chrome100', 'firefox100', 'safari15'],
   minify: !watch,
   sourcemap: true,
-  outfile: 'dist/assets/viewer.js',
+  outfile: `${out}/assets/viewer.js`,
   logLevel: 'info',
 };
 if (watch) {

@@ -12,9 +12,11 @@
 
 #include <httplib.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <chrono>
 #include <cmath>
+#include <cstdint>
 #include <cstdlib>
 #include <filesystem>
 #include <functional>
@@ -88,6 +90,7 @@ class TileServers {
 // Compressed hierarchies by ETag: viewers poll it while a session processes.
 class PayloadCache {
  public:
+  explicit PayloadCache(size_t capacity = 8) : capacity_(capacity) {}
   std::shared_ptr<const Payload> Get(const std::string& etag, const std::string& body) {
     {
       std::lock_guard<std::mutex> lock(mutex_);
@@ -97,14 +100,20 @@ class PayloadCache {
     auto payload = MakePayload(body);  // outside the lock: gzip of a large JSON
     std::lock_guard<std::mutex> lock(mutex_);
     entries_.insert(entries_.begin(), {etag, payload});
-    if (entries_.size() > 8) entries_.pop_back();
+    if (entries_.size() > capacity_) entries_.pop_back();
     return payload;
   }
 
  private:
+  size_t capacity_;
   std::mutex mutex_;
   std::vector<std::pair<std::string, std::shared_ptr<const Payload>>> entries_;
 };
+
+void CheckNodeKey(const std::string& key) {
+  if (key.empty() || key.size() > 64 || key.find_first_not_of("0123456789-") != std::string::npos)
+    throw ApiError(400, "bad_param", "node key '" + key + "' must look like D-X-Y-Z");
+}
 
 bool MatchesEtag(const httplib::Request& req, const std::string& etag) {
   const std::string inm = req.get_header_value("If-None-Match");
@@ -227,12 +236,34 @@ void AddTileRoutes(Router& router, DaemonContext& ctx) {
                SendPayload(req, res, hierarchies->Get(etag, json), "application/json");
              });
 
+  // Chunks are small (8 kB for 200 nodes) but many viewers poll them while a
+  // session processes: compressed once per content, like the hierarchy.
+  auto chunks = std::make_shared<PayloadCache>(256);
+  router.Add("GET", "/api/v1/sessions/{sid}/tiles/hierarchy/{key}.bin",
+             [&ctx, servers, chunks](const httplib::Request& req, httplib::Response& res,
+                                     const httplib::ContentReader*) {
+               const std::string key = req.matches[2];
+               CheckNodeKey(key);
+               auto server = servers->Get(*ctx.store, req.matches[1]);
+               const auto body = server->HierarchyChunk(key);  // NotFound: 404
+               char etag[32];
+               std::snprintf(etag, sizeof(etag), "\"c%016zx\"", std::hash<std::string>{}(*body));
+               res.set_header("ETag", etag);
+               // Versions inside change while the session processes: revalidate.
+               res.set_header("Cache-Control", "no-cache");
+               res.set_header("Vary", "Accept-Encoding");
+               if (MatchesEtag(req, etag)) {
+                 res.status = 304;
+                 return;
+               }
+               SendPayload(req, res, chunks->Get(etag, *body), "application/octet-stream");
+             });
+
   router.Add("GET", "/api/v1/sessions/{sid}/tiles/nodes/{key}.bin",
              [&ctx, servers](const httplib::Request& req, httplib::Response& res,
                              const httplib::ContentReader*) {
                const std::string key = req.matches[2];
-               if (key.size() > 64 || key.find_first_not_of("0123456789-") != std::string::npos)
-                 throw ApiError(400, "bad_param", "node key '" + key + "' must look like D-X-Y-Z");
+               CheckNodeKey(key);
                MergeMode mode = MergeMode::kReliability;
                const std::string mode_text = Param(req, "mode");
                if (!mode_text.empty()) {
@@ -270,6 +301,87 @@ void AddTileRoutes(Router& router, DaemonContext& ctx) {
                // (from the tiles, on this request or an earlier one).
                res.set_header("X-Node-Source", node->from_file ? "file" : "encoded");
                SendShared(res, node, gzip);
+             });
+
+  // The Potree 2.0 layout (storage/tile_server.h), for existing Potree
+  // viewers: metadata.json and hierarchy.bin are fixed per ingest;
+  // octree.bin is encoded node by node from the current colors as a client
+  // reads it (Potree asks for one node per Range request).
+  router.Add("GET", "/api/v1/sessions/{sid}/potree/metadata.json",
+             [&ctx, servers](const httplib::Request& req, httplib::Response& res,
+                             const httplib::ContentReader*) {
+               auto server = servers->Get(*ctx.store, req.matches[1]);
+               const std::string etag = "\"pm" + server->identity() + "\"";
+               res.set_header("ETag", etag);
+               res.set_header("Cache-Control", "no-cache");
+               if (MatchesEtag(req, etag)) {
+                 res.status = 304;
+                 return;
+               }
+               res.set_content(server->Potree().metadata, "application/json");
+             });
+  router.Add("GET", "/api/v1/sessions/{sid}/potree/hierarchy.bin",
+             [&ctx, servers](const httplib::Request& req, httplib::Response& res,
+                             const httplib::ContentReader*) {
+               auto server = servers->Get(*ctx.store, req.matches[1]);
+               const std::string etag = "\"ph" + server->identity() + "\"";
+               res.set_header("ETag", etag);
+               res.set_header("Cache-Control", "no-cache");
+               if (MatchesEtag(req, etag)) {
+                 res.status = 304;
+                 return;
+               }
+               const std::string& bytes = server->Potree().hierarchy;  // lives with the server
+               res.set_header("Accept-Ranges", "bytes");
+               res.set_content_provider(
+                   bytes.size(), "application/octet-stream",
+                   [server, &bytes](size_t offset, size_t length, httplib::DataSink& sink) {
+                     return sink.write(bytes.data() + offset, length);
+                   });
+             });
+  router.Add("GET", "/api/v1/sessions/{sid}/potree/octree.bin",
+             [&ctx, servers](const httplib::Request& req, httplib::Response& res,
+                             const httplib::ContentReader*) {
+               MergeMode mode = MergeMode::kReliability;
+               const std::string mode_text = Param(req, "mode");
+               if (!mode_text.empty()) {
+                 try {
+                   mode = ParseMergeMode(mode_text);
+                 } catch (const std::exception&) {
+                   throw ApiError(400, "bad_param",
+                                  "query parameter 'mode' must be reliability, first or mean");
+                 }
+               }
+               auto server = servers->Get(*ctx.store, req.matches[1]);
+               const auto& offsets = server->Potree().offsets;
+               // Colors change while the session processes: no ETag, revalidate.
+               res.set_header("Cache-Control", "no-cache");
+               res.set_header("Accept-Ranges", "bytes");
+               struct Current {
+                 size_t index = SIZE_MAX;
+                 std::string bytes;
+               };
+               auto current = std::make_shared<Current>();
+               res.set_content_provider(
+                   offsets.back(), "application/octet-stream",
+                   [server, &offsets, current, mode](size_t offset, size_t length,
+                                                     httplib::DataSink& sink) {
+                     try {  // an exception in a provider would end the process
+                       const size_t i =
+                           size_t(std::upper_bound(offsets.begin(), offsets.end(), offset) -
+                                  offsets.begin()) -
+                           1;
+                       if (i != current->index) {
+                         current->bytes = server->PotreeNode(i, mode);
+                         current->index = i;
+                       }
+                       const size_t from = offset - offsets[i];
+                       const size_t n = std::min<size_t>(length, current->bytes.size() - from);
+                       return sink.write(current->bytes.data() + from, n);
+                     } catch (...) {
+                       return false;
+                     }
+                   });
              });
 
   router.Add("GET", "/api/v1/sessions/{sid}/images/{name}/crop",

@@ -11,7 +11,8 @@
 # (16: samples per LiDAR return, see `limner synth --densify`), IMAGES (8),
 # WORK (/work/bigD/viewer_100m: bundle and data, several GB), CACHE_MB (512),
 # RUNS (3 page loads, each on a freshly started daemon), SETTLE_MS (120000:
-# how long a load may take to fetch every node it selects).
+# how long a load may take to fetch every node it selects), WEB_DIR (the
+# built viewer, default web/dist; built when missing).
 # Prints the figures and writes tests/bench/out/viewer_100m.json.
 set -euo pipefail
 ROOT="$(cd "$(dirname "$0")/../.." && pwd)"
@@ -38,7 +39,8 @@ if [ -n "$SID" ] && [ ! -d "$DATA/sessions/$SID/store" ]; then
   echo "no processed session $SID in $DATA" >&2
   exit 2
 fi
-[ -f "$ROOT/web/dist/index.html" ] || (cd "$ROOT/web" && npm ci --no-audit --no-fund && npm run build)
+WEB_DIR="${WEB_DIR:-$ROOT/web/dist}"
+[ -f "$WEB_DIR/index.html" ] || (cd "$ROOT/web" && npm ci --no-audit --no-fund && LIMNER_WEB_OUT="$WEB_DIR" npm run build)
 [ -d "$ROOT/tests/browser/node_modules/playwright-core" ] ||
   (cd "$ROOT/tests/browser" && npm ci --no-audit --no-fund)
 
@@ -50,7 +52,7 @@ URL="http://127.0.0.1:$PORT"
 DAEMON_PID=""
 start_daemon() {
   "$BIN/limnerd" --data "$DATA" --listen "127.0.0.1:$PORT" --threads 2 --cache-mb "$CACHE_MB" \
-    --max-map-mb 65536 --web-dir "$ROOT/web/dist" 2>>"$WORK/limnerd.log" &
+    --max-map-mb 65536 --web-dir "$WEB_DIR" 2>>"$WORK/limnerd.log" &
   DAEMON_PID=$!
   for _ in $(seq 1 200); do
     curl -sf "$URL/healthz" >/dev/null 2>&1 && return 0
@@ -124,7 +126,8 @@ import json, sys
 r = json.load(open(sys.argv[1])); r['limnerd_vmhwm_mb'] = int(sys.argv[2]) / 1024
 json.dump(r, open(sys.argv[1], 'w'), indent=2)
 print(f"run: first colored frame {r['first_colored_frame_ms']} ms after navigation start "
-      f"({r['nodes_fetched_at_first_frame']} nodes fetched, {r['points_at_first_frame']:,} points drawn); "
+      f"({r['nodes_fetched_at_first_frame']} nodes fetched, {r['points_at_first_frame']:,} points drawn, "
+      f"{r['hierarchy_requests_at_first_frame']} hierarchy requests / {r['hierarchy_bytes_at_first_frame']:,} bytes before it); "
       f"{'settled' if r['settled'] else 'not settled'} after {r['settled_ms']} ms: {r['nodes_fetched']} node requests by the viewer, "
       f"{r['node_requests']} on the wire, {r['nodes_drawn']} drawn, of {r['nodes_total']} nodes "
       f"({r['points_drawn']:,} of {r['points_total']:,} points); limnerd VmHWM {r['limnerd_vmhwm_mb']:.0f} MB")
@@ -148,7 +151,9 @@ summary = {
     'node_files': len(files),
     'node_files_mb': sum(os.path.getsize(os.path.join(node_dir, n)) for n in files) / 2**20,
     'first_colored_frame_ms': ms, 'first_colored_frame_ms_median': statistics.median(ms),
-    'target_ms': 2000, 'runs': runs,
+    'target_ms': 2000,
+    'hierarchy_bytes_at_first_frame': [r.get('hierarchy_bytes_at_first_frame') for r in runs],
+    'runs': runs,
 }
 json.dump(summary, open(out, 'w'), indent=2)
 print(f"{summary['points']:,} points, {summary['nodes_total']} nodes: first colored frame median "

@@ -4,12 +4,11 @@
 // Prints one JSON object (also written to OUT_JSON): first_colored_frame_ms
 // (performance.now() at the frame, i.e. from navigation start),
 // nodes_fetched_at_first_frame, node_requests (counted on the wire, not by
-// the viewer), and after the view settles: nodes_fetched, nodes_drawn,
-// nodes_total, points_drawn, points_total.
-import { mkdtempSync, rmSync, writeFileSync } from "node:fs";
-import { tmpdir } from "node:os";
-import { join } from "node:path";
-import { chromium } from "playwright-core";
+// the viewer), the hierarchy requests and bytes before the frame, and after
+// the view settles: nodes_fetched, nodes_drawn, nodes_total, nodes_known
+// (from the hierarchy chunks fetched), points_drawn, points_total.
+import { writeFileSync } from "node:fs";
+import { launchChromium } from "./chromium.mjs";
 
 const [url, sid, outJson, screenshot] = process.argv.slice(2);
 if (!url || !sid || !outJson) {
@@ -19,24 +18,8 @@ if (!url || !sid || !outJson) {
   process.exit(2);
 }
 
-const profile = mkdtempSync(join(tmpdir(), "limner-chromium-"));
-const context = await chromium.launchPersistentContext(profile, {
-  executablePath: "/usr/bin/chromium",
-  headless: true,
-  viewport: { width: 1280, height: 800 },
-  args: [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--use-gl=swiftshader",
-    "--enable-unsafe-swiftshader",
-  ],
-});
+const browser = await launchChromium();
+const context = browser.context;
 const result = { url: `${url}/?session=${sid}` };
 let code = 0;
 try {
@@ -49,11 +32,16 @@ try {
   page.on("request", (r) => {
     if (r.url().includes("/tiles/nodes/")) nodeRequests.push(r.url());
   });
+  // The hierarchy on the wire (chunks, or hierarchy.json for an older
+  // viewer): bytes as sent (gzip when it paid).
   let hierarchyBytes = 0;
+  let hierarchyRequests = 0;
   const sources = {}; // X-Node-Source of node responses: file | encoded
   page.on("response", async (r) => {
-    if (r.url().includes("/tiles/hierarchy.json") && r.status() === 200)
-      hierarchyBytes = Number(r.headers()["content-length"] || 0);
+    if (r.url().includes("/tiles/hierarchy")) {
+      hierarchyRequests++;
+      hierarchyBytes += Number(r.headers()["content-length"] || 0);
+    }
     if (r.url().includes("/tiles/nodes/")) {
       const s = r.headers()["x-node-source"] || String(r.status());
       sources[s] = (sources[s] || 0) + 1;
@@ -76,7 +64,7 @@ try {
     const nav = performance.getEntriesByType("navigation")[0];
     const res = performance
       .getEntriesByType("resource")
-      .filter((e) => /hierarchy\.json|\/tiles\/nodes\//.test(e.name))
+      .filter((e) => /\/tiles\/(hierarchy|nodes\/)/.test(e.name))
       .map((e) => ({
         name: e.name.replace(/^.*\/tiles\//, ""),
         start_ms: Math.round(e.startTime),
@@ -99,6 +87,18 @@ try {
       r.name.startsWith("nodes/") &&
       r.start_ms <= (anyFrame ? s.firstFrameMs : s.firstColoredFrameMs),
   ).length;
+  const frameAt = anyFrame ? s.firstFrameMs : s.firstColoredFrameMs;
+  const hierarchyBefore = timing.resources.filter(
+    (r) => r.name.startsWith("hierarchy") && r.start_ms <= frameAt,
+  );
+  result.hierarchy_requests_at_first_frame = hierarchyBefore.length;
+  result.hierarchy_bytes_at_first_frame = hierarchyBefore.reduce(
+    (sum, r) => sum + r.bytes,
+    0,
+  );
+  result.node_bytes_at_first_frame = timing.resources
+    .filter((r) => r.name.startsWith("nodes/") && r.end_ms <= frameAt)
+    .reduce((sum, r) => sum + r.bytes, 0);
   result.dom_content_loaded_ms = timing.dom_content_loaded_ms;
   result.first_resources = timing.resources.slice(0, 12);
   // Then let the view settle: everything the selection wants is loaded
@@ -127,6 +127,9 @@ try {
   result.points_drawn = s.renderedPoints;
   result.points_total = s.totalPoints;
   result.hierarchy_bytes = hierarchyBytes;
+  result.hierarchy_requests = hierarchyRequests;
+  result.nodes_known = s.knownNodes;
+  result.hierarchy_chunks = s.chunksFetched;
   result.node_sources = sources;
   result.page_errors = errors;
   if (screenshot) await page.screenshot({ path: screenshot });
@@ -134,8 +137,7 @@ try {
   result.error = String(e && e.message ? e.message : e);
   code = 1;
 } finally {
-  await context.close();
-  rmSync(profile, { recursive: true, force: true });
+  await browser.close();
 }
 writeFileSync(outJson, JSON.stringify(result, null, 2) + "\n");
 console.log(JSON.stringify(result));

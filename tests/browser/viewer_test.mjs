@@ -3,10 +3,9 @@
 // on a processed session: the canvas shows colored points, a click opens
 // the provenance panel with the candidates and the crop, color modes change
 // the picture, two clicks measure a distance. Screenshots go to OUT_DIR.
-import { mkdtempSync, rmSync, writeFileSync } from "node:fs";
-import { tmpdir } from "node:os";
+import { writeFileSync } from "node:fs";
 import { join } from "node:path";
-import { chromium } from "playwright-core";
+import { launchChromium } from "./chromium.mjs";
 
 const [url, sid, out] = process.argv.slice(2);
 if (!url || !sid || !out) {
@@ -24,26 +23,8 @@ function check(ok, message, detail) {
   console.log(`ok: ${message}`);
 }
 
-const profile = mkdtempSync(join(tmpdir(), "limner-chromium-"));
-const context = await chromium.launchPersistentContext(profile, {
-  executablePath: "/usr/bin/chromium",
-  headless: true,
-  viewport: { width: 1280, height: 800 },
-  args: [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    // WebGL without a GPU: SwiftShader, which newer Chromium only allows
-    // when asked for explicitly.
-    "--use-gl=swiftshader",
-    "--enable-unsafe-swiftshader",
-  ],
-});
+const browser = await launchChromium();
+const context = browser.context;
 const errors = [];
 try {
   const page = await context.newPage();
@@ -237,6 +218,5 @@ try {
   );
   console.log("ok: viewer test");
 } finally {
-  await context.close();
-  rmSync(profile, { recursive: true, force: true });
+  await browser.close();
 }

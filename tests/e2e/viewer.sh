@@ -7,7 +7,8 @@
 source "$(dirname "$0")/daemon_lib.sh"
 OUT="$LIMNER_TEST_OUT/viewer"
 rm -rf "$OUT" && mkdir -p "$OUT"
-WEB_DIST="$LIMNER_ROOT/web/dist"
+# LIMNER_WEB_DIST: a viewer built elsewhere (web/build.mjs, LIMNER_WEB_OUT).
+WEB_DIST="${LIMNER_WEB_DIST:-$LIMNER_ROOT/web/dist}"
 [ -f "$WEB_DIST/index.html" ] || (cd "$LIMNER_ROOT/web" && npm ci --no-audit --no-fund && npm run build) >"$OUT/web_build.log" 2>&1 ||
   { cat "$OUT/web_build.log"; fail "web build failed"; }
 [ -d "$LIMNER_ROOT/tests/browser/node_modules/playwright-core" ] ||
@@ -107,6 +108,80 @@ for path, want in ((f'/tiles/nodes/99-0-0-0.bin', 404), (f'/tiles/nodes/{key}.bi
     status, _, eb = get(path)
     assert status == want and 'error' in json.loads(eb), (path, status, eb)
 print('ok: unknown node 404, bad mode 400, bad key 400 (JSON errors)')
+
+# Hierarchy chunks (what the viewer loads): followed through their proxies
+# from 0-0-0-0 they give back every node of hierarchy.json.
+def decode_chunk(body, root):
+    assert body[:4] == b'LMH1', body[:4]
+    n, rb, hb = struct.unpack_from('<3I', body, 4)
+    assert (rb, hb) == (40, 88) and len(body) == hb + n * rb, (rb, hb, len(body))
+    head = {'points': struct.unpack_from('<Q', body, 64)[0], 'nodes': struct.unpack_from('<I', body, 72)[0]}
+    keys, recs = [tuple(map(int, root.split('-')))], []
+    for i in range(n):
+        t, mask, pts, ver = struct.unpack_from('<BBxxIQ', body, hb + i * rb)
+        bounds = struct.unpack_from('<6f', body, hb + i * rb + 16)
+        d, x, y, z = keys[i]
+        recs.append({'key': f'{d}-{x}-{y}-{z}', 'type': t, 'mask': mask, 'points': pts,
+                     'version': f'{ver:016x}', 'bounds': bounds})
+        if t == 0:
+            keys += [(d + 1, 2 * x + (c >> 2 & 1), 2 * y + (c >> 1 & 1), 2 * z + (c & 1))
+                     for c in range(8) if mask >> c & 1]
+    assert len(keys) == n, (len(keys), n)
+    return head, recs
+seen, todo, chunk_bytes = {}, ['0-0-0-0'], 0
+while todo:
+    root = todo.pop()
+    status, hc, body = get(f'/tiles/hierarchy/{root}.bin')
+    assert status == 200 and hc['Cache-Control'] == 'no-cache', (root, status, hc)
+    chunk_bytes += len(body)
+    head, recs = decode_chunk(body, root)
+    assert head['points'] == h['points'] and head['nodes'] == len(nodes), head
+    for r in recs:
+        w = nodes[r['key']]
+        assert (r['points'], r['version'], bin(r['mask']).count('1')) == (w['points'], w['version'], len(w['children'])), (r, w)
+        o = g['cube_origin']
+        assert all(abs(r['bounds'][a] + o[a % 3] - w['bounds'][a]) < 1e-2 for a in range(6)), (r, w)
+        seen[r['key']] = r
+        if r['type'] == 2 and r['key'] != root:
+            todo.append(r['key'])
+assert set(seen) == set(nodes), (len(seen), len(nodes))
+status, hc, _ = get('/tiles/hierarchy/0-0-0-0.bin')
+status, _, _ = get('/tiles/hierarchy/0-0-0-0.bin', {'If-None-Match': hc['ETag']})
+assert status == 304, status
+for path, want in (('/tiles/hierarchy/1-0-0-0.bin', 404), ('/tiles/hierarchy/99-0-0-0.bin', 404),
+                   ('/tiles/hierarchy/x-y.bin', 400)):
+    status, _, eb = get(path)
+    assert status == want and 'error' in json.loads(eb), (path, status, eb)
+print(f'ok: hierarchy chunks: {len(seen)} nodes in {chunk_bytes} bytes match hierarchy.json; ETag -> 304; non-root 404, bad key 400')
+
+# The Potree 2.0 layout: metadata, hierarchy.bin read as Potree reads it
+# (names r + octants), octree.bin by Range, one node at a time.
+status, _, mb = get('/potree/metadata.json')
+assert status == 200, status
+meta = json.loads(mb)
+assert meta['version'] == '2.0' and meta['points'] == h['points'], meta
+status, _, hb = get('/potree/hierarchy.bin')
+assert status == 200 and len(hb) % 22 == 0, (status, len(hb))
+potree = {}
+def read_chunk(at, size, name):
+    names = [name]
+    for i in range(size // 22):
+        t, mask, pts, off, sz = struct.unpack_from('<BBIqq', hb, at + 22 * i)
+        if t == 2:
+            read_chunk(off, sz, names[i]); continue
+        potree[names[i]] = (pts, off, sz)
+        names += [names[i] + str(c) for c in range(8) if mask >> c & 1]
+read_chunk(0, meta['hierarchy']['firstChunkSize'], 'r')
+assert len(potree) == len(nodes) and sum(p[0] for p in potree.values()) == h['points'], len(potree)
+pts, off, sz = potree['r']
+status, _, ob = get('/potree/octree.bin', {'Range': f'bytes={off}-{off + sz - 1}'})
+assert status == 206 and len(ob) == sz == 18 * nodes['0-0-0-0']['points'], (status, len(ob), sz)
+lo, hi = meta['boundingBox']['min'], meta['boundingBox']['max']
+for i in range(0, pts, 53):
+    xyz = struct.unpack_from('<3i', ob, 18 * i)
+    p = [meta['offset'][a] + xyz[a] * meta['scale'][a] for a in range(3)]
+    assert all(lo[a] - 1e-3 <= p[a] <= hi[a] + 1e-3 for a in range(3)), (p, lo, hi)
+print(f'ok: potree 2.0 layout: {len(potree)} nodes in hierarchy.bin ({len(hb)} bytes), root node by Range ({sz} bytes) inside the bounding box')
 open(out + '/node_key', 'w').write(key)
 PY
 # The crop endpoint: a PNG of the requested size with the pixel marked.
@@ -131,7 +206,9 @@ curl -s "$API/sessions/$EMPTY/tiles/hierarchy.json" | grep -q '"session has no t
 echo "ok: crop 404/400; a session without a store answers 404 JSON"
 
 # The page: the viewer is served at / and names the session.
-curl -sf "$URL/?session=$SID" | grep -q "limner-session\" content=\"$SID\"" || fail "/ does not serve the viewer"
+# (To a file: grep -q in a pipe would stop reading early and fail curl under pipefail.)
+curl -sf -o "$OUT/index.html" "$URL/?session=$SID" || fail "GET / failed"
+grep -q "limner-session\" content=\"$SID\"" "$OUT/index.html" || fail "/ does not serve the viewer"
 curl -sf -o /dev/null "$URL/assets/viewer.js" || fail "/assets/viewer.js missing"
 
 (cd "$LIMNER_ROOT/tests/browser" && node viewer_test.mjs "$URL" "$SID" "$OUT") || fail "browser test failed"

@@ -21,16 +21,24 @@ export const listSessions = () => json('/sessions').then((b) => b.sessions);
 export const getSession = (sid) => json(`/sessions/${sid}`);
 export const getJobs = (sid) => json(`/sessions/${sid}/jobs`).then((b) => b.jobs);
 export const getImages = (sid) => json(`/sessions/${sid}/images`).then((b) => b.images);
-export function getHierarchy(sid) {
-  // The page's inline script started this request before the bundle ran
-  // (index.html); it is used once, later polls fetch afresh.
+// A hierarchy chunk's bytes. `revalidate` (polling while colors change)
+// asks the server with the cached copy's ETag: a 304 costs a few bytes.
+export async function getChunk(sid, key, { revalidate = false } = {}) {
+  // The page's inline script started the root chunk's request before the
+  // bundle ran (index.html); it is used once, later polls fetch afresh.
   const pre = window.limnerPrefetch;
-  if (pre && pre.sid === sid && pre.hierarchy) {
-    const response = pre.hierarchy;
-    pre.hierarchy = null;
-    return response.then(parse, () => json(`/sessions/${sid}/tiles/hierarchy.json`));
+  let res;
+  if (key === '0-0-0-0' && !revalidate && pre && pre.sid === sid && pre.root) {
+    res = await pre.root.catch(() => null);
+    pre.root = null;
   }
-  return json(`/sessions/${sid}/tiles/hierarchy.json`);
+  if (!res) res = await fetch(chunkUrl(sid, key), revalidate ? { cache: 'no-cache' } : {});
+  if (!res.ok) await parse(res); // throws with the server's message
+  return res.arrayBuffer();
+}
+
+export function chunkUrl(sid, key) {
+  return `${API}/sessions/${sid}/tiles/hierarchy/${key}.bin`;
 }
 export const getProvenance = (sid, index) => json(`/sessions/${sid}/points/${index}/provenance`);
 

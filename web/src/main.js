@@ -5,7 +5,8 @@ import * as THREE from 'three';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
 import * as api from './api.js';
 import { createPointMaterial, createSharedUniforms, DISPLAY_MODES, EyeDome } from './materials.js';
-import { PointOctree } from './octree.js';
+import { decodeChunk } from './hierarchy_format.js';
+import { PointOctree, ROOT_KEY } from './octree.js';
 import { ProvenancePanel } from './provenance.js';
 import { Measurement } from './measure.js';
 
@@ -43,6 +44,7 @@ const state = {
   sessionTimer: 0,
   firstFrameMs: -1, // any points drawn (colored or gray)
   firstFrameFetched: 0,
+  firstFrameChunks: 0,
   firstColoredFrameMs: -1,
   firstColoredFetched: 0,
   firstColoredPoints: 0,
@@ -116,10 +118,12 @@ function renderInner() {
   if (state.firstFrameMs < 0 && state.octree && state.octree.renderedPoints > 0) {
     state.firstFrameMs = performance.now();
     state.firstFrameFetched = state.octree.fetched;
+    state.firstFrameChunks = state.octree.chunksFetched;
   }
   if (state.firstColoredFrameMs < 0 && state.octree && state.octree.renderedPoints > 0 && anyColoredDrawn()) {
     state.firstColoredFrameMs = performance.now();
     state.firstColoredFetched = state.octree.fetched;
+    state.firstColoredChunks = state.octree.chunksFetched;
     state.firstColoredPoints = state.octree.renderedPoints;
   }
 }
@@ -132,7 +136,8 @@ function updateStats() {
   const o = state.octree;
   if (!o) return;
   $('stats').textContent =
-    `${o.points.toLocaleString()} points in ${o.nodes.size} nodes\n` +
+    `${o.points.toLocaleString()} points in ${o.totalNodes.toLocaleString()} nodes ` +
+    `(${o.nodes.size.toLocaleString()} known from ${o.chunks.size} hierarchy chunks)\n` +
     `drawn: ${o.renderedPoints.toLocaleString()} points, ${o.group.children.length} nodes\n` +
     `loaded: ${o.loadedPoints.toLocaleString()} points; loading ${o.loading}; fetched ${o.fetched}` +
     (o.failed ? `; ${o.failed} failed` : '');
@@ -193,7 +198,8 @@ async function pollSession() {
   if (!sid) return;
   try {
     // The map does not wait for the session's status: both at once.
-    const hierarchy = state.octree ? null : loadHierarchy(sid);
+    const opening = !state.octree;
+    const hierarchy = opening ? loadHierarchy(sid) : null;
     const session = await api.getSession(sid);
     if (sid !== state.sid) return;
     state.session = session;
@@ -212,7 +218,8 @@ async function pollSession() {
         .map((x) => `${x.kind || 'job'} ${x.id}: ${Math.round((x.progress || 0) * 100)} %`);
       if (running.length) $('jobs').textContent += '\n' + running.join('\n');
     }
-    if (!state.octree) await hierarchy;
+    // Not refreshed right after it was loaded.
+    if (opening) await hierarchy;
     else await refreshHierarchy(sid);
     refreshSessions();
   } catch (error) {
@@ -229,10 +236,13 @@ async function pollSession() {
     );
 }
 
+// The root chunk of the hierarchy; deeper chunks load as the view wants them.
 async function loadHierarchy(sid) {
-  let hierarchy;
+  let root, rootBytes;
   try {
-    hierarchy = await api.getHierarchy(sid);
+    const buffer = await api.getChunk(sid, ROOT_KEY);
+    rootBytes = buffer.byteLength;
+    root = decodeChunk(buffer, ROOT_KEY);
   } catch (error) {
     $('message').textContent =
       error.status === 404 ? `${error.message} (the map appears once it is processed)` : error.message;
@@ -240,7 +250,7 @@ async function loadHierarchy(sid) {
   }
   if (sid !== state.sid) return;
   $('message').textContent = '';
-  const octree = new PointOctree({ sid, hierarchy, sharedUniforms: shared, onChange: requestRender });
+  const octree = new PointOctree({ sid, root, rootBytes, sharedUniforms: shared, onChange: requestRender });
   octree.setMode(serverMode(state.colorMode));
   octree.setPointBudget(Number($('budget').value));
   state.octree = octree;
@@ -250,17 +260,12 @@ async function loadHierarchy(sid) {
 
 async function refreshHierarchy(sid) {
   try {
-    const hierarchy = await api.getHierarchy(sid);
-    if (sid === state.sid && state.octree) {
-      if (
-        hierarchy.identity !== undefined &&
-        state.octree.identity &&
-        hierarchy.identity !== state.octree.identity
-      ) {
-        state.octree = null; // re-ingested: start over
-        return loadHierarchy(sid);
-      }
-      state.octree.applyHierarchy(hierarchy);
+    const octree = state.octree;
+    const { identity } = await octree.refresh();
+    if (sid === state.sid && state.octree === octree && identity !== octree.identity) {
+      scene.remove(octree.group); // re-ingested: start over
+      state.octree = null;
+      return loadHierarchy(sid);
     }
   } catch (error) {
     console.warn('hierarchy refresh failed', error);
@@ -440,7 +445,10 @@ window.limnerViewer = {
       session: state.session && state.session.state,
       hierarchy: !!o,
       idle: !!o && o.idle,
-      nodes: o ? o.nodes.size : 0,
+      nodes: o ? o.totalNodes : 0,
+      knownNodes: o ? o.nodes.size : 0,
+      chunksFetched: o ? o.chunksFetched : 0,
+      chunkBytes: o ? o.chunkBytes : 0,
       drawnNodes: o ? o.group.children.length : 0,
       renderedPoints: o ? o.renderedPoints : 0,
       fetched: o ? o.fetched : 0,
@@ -452,6 +460,8 @@ window.limnerViewer = {
       firstFrameFetched: state.firstFrameFetched,
       firstColoredFrameMs: state.firstColoredFrameMs,
       firstColoredFetched: state.firstColoredFetched,
+      firstFrameChunks: state.firstFrameChunks,
+      firstColoredChunks: state.firstColoredChunks || 0,
       firstColoredPoints: state.firstColoredPoints,
       totalPoints: o ? o.points : 0,
       provenance: provenance.state,

@@ -1,22 +1,29 @@
-// LOD streaming of one session's octree (GET tiles/hierarchy.json, then
-// tiles/nodes/KEY.bin): picks the nodes to draw by screen-space error under
-// a point budget, loads a few at a time by priority, keeps an LRU of loaded
-// nodes, and reloads a node when its colors' version or the merge mode
-// changes (the old points stay on screen until the new ones arrive).
+// LOD streaming of one session's octree: the hierarchy arrives in chunks
+// (GET tiles/hierarchy/KEY.bin: a few levels each, hierarchy_format.js), the
+// root chunk first and a deeper one only when the selection wants to refine
+// one of its proxy nodes; nodes come from tiles/nodes/KEY.bin. Picks the
+// nodes to draw by screen-space error under a point budget, loads a few at a
+// time by priority, keeps an LRU of loaded nodes, and reloads a node when its
+// colors' version or the merge mode changes (the old points stay on screen
+// until the new ones arrive).
 //
 // Every position is relative to the octree cube's origin (`offset`, kept in
 // float64 here): nodes are placed at (node origin - offset) and their points
 // are 16-bit offsets inside the node, so UTM-sized maps do not jitter.
 import * as THREE from 'three';
-import { nodeUrl } from './api.js';
+import { getChunk, nodeUrl } from './api.js';
+import { decodeChunk, PROXY } from './hierarchy_format.js';
 import { createPointMaterial } from './materials.js';
 import { decodeNode, NO_IMAGE } from './node_format.js';
 
 const MAX_CONCURRENT_LOADS = 4;
+const MAX_CONCURRENT_CHUNKS = 2;
 const REFINE_PIXELS = 1.0; // refine while a node's spacing covers more than this on screen
+export const ROOT_KEY = '0-0-0-0';
 
 export class PointOctree {
-  constructor({ sid, hierarchy, sharedUniforms, onChange }) {
+  // `root`: the decoded root chunk (decodeChunk).
+  constructor({ sid, root, rootBytes = 0, sharedUniforms, onChange }) {
     this.sid = sid;
     this.shared = sharedUniforms;
     this.onChange = onChange;
@@ -29,62 +36,112 @@ export class PointOctree {
     this.renderedPoints = 0;
     this.fetched = 0;
     this.failed = 0;
+    this.chunksLoading = 0;
+    this.chunksFetched = 1; // the root
+    this.chunkBytes = rootBytes;
+    this.chunks = new Set(); // root keys of the chunks loaded
+    this.wantedChunks = 0; // proxies the last selection wanted to refine
     this.selected = [];
     this.clock = 0;
-    const g = hierarchy.geometry;
-    this.offset = g.cube_origin.slice(); // float64
-    this.cubeSize = g.cube_size;
-    this.rootSpacing = g.spacing;
+    const h = root.header;
+    this.offset = h.cubeOrigin.slice(); // float64
+    this.cubeSize = h.cubeSize;
+    this.rootSpacing = h.spacing;
+    this.points = h.points;
+    this.totalNodes = h.nodes;
+    this.identity = h.identity;
     this.nodes = new Map();
-    for (const h of hierarchy.nodes) {
-      const depth = Number(h.key.split('-')[0]);
-      const b = h.bounds;
-      this.nodes.set(h.key, {
-        key: h.key,
-        depth,
-        points: h.points,
-        version: h.version,
-        childKeys: h.children,
-        children: [],
-        spacing: this.rootSpacing / 2 ** depth,
-        bounds: new THREE.Box3(
-          new THREE.Vector3(b[0] - this.offset[0], b[1] - this.offset[1], b[2] - this.offset[2]),
-          new THREE.Vector3(b[3] - this.offset[0], b[4] - this.offset[1], b[5] - this.offset[2]),
-        ),
-        object: null, // THREE.Points once loaded
-        data: null, // decoded arrays (for picking)
-        loadedVersion: '',
-        loadedMode: '',
-        inFlight: false,
-        failedAt: '',
-        lastUsed: 0,
-      });
-    }
-    for (const node of this.nodes.values()) {
-      node.children = node.childKeys.map((k) => this.nodes.get(k)).filter(Boolean);
-      for (const child of node.children) child.parent = node;
-    }
-    this.root = this.nodes.get('0-0-0-0') || [...this.nodes.values()][0];
-    this.points = hierarchy.points;
-    this.identity = hierarchy.identity;
+    this.addChunk(ROOT_KEY, root);
+    this.root = this.nodes.get(ROOT_KEY) || [...this.nodes.values()][0];
   }
 
   get bounds() {
     return this.root ? this.root.bounds : new THREE.Box3();
   }
 
-  // New versions from a fresher hierarchy.json: changed nodes reload.
-  applyHierarchy(hierarchy) {
+  // Nodes of a decoded chunk into the tree; returns how many known nodes
+  // got a new version.
+  addChunk(rootKey, chunk) {
+    this.chunks.add(rootKey);
     let changed = 0;
-    for (const h of hierarchy.nodes) {
-      const node = this.nodes.get(h.key);
-      if (node && node.version !== h.version) {
-        node.version = h.version;
-        changed++;
+    for (const r of chunk.records) {
+      let node = this.nodes.get(r.key);
+      const b = r.bounds;
+      if (!node) {
+        node = {
+          key: r.key,
+          depth: r.depth,
+          points: r.points,
+          version: r.version,
+          children: [],
+          parent: null,
+          // Its children are in a chunk not loaded yet.
+          needsChunk: r.type === PROXY && !this.chunks.has(r.key),
+          chunkInFlight: false,
+          spacing: this.rootSpacing / 2 ** r.depth,
+          bounds: new THREE.Box3(new THREE.Vector3(b[0], b[1], b[2]), new THREE.Vector3(b[3], b[4], b[5])),
+          object: null, // THREE.Points once loaded
+          data: null, // decoded arrays (for picking)
+          loadedVersion: '',
+          loadedMode: '',
+          inFlight: false,
+          failedAt: '',
+          lastUsed: 0,
+        };
+        this.nodes.set(r.key, node);
+        const [d, x, y, z] = r.key.split('-').map(Number);
+        const parent = d > 0 ? this.nodes.get(`${d - 1}-${x >> 1}-${y >> 1}-${z >> 1}`) : null;
+        if (parent) {
+          node.parent = parent;
+          parent.children.push(node);
+        }
+      } else {
+        if (node.version !== r.version) {
+          node.version = r.version;
+          changed++;
+        }
+        if (r.key === rootKey) node.needsChunk = false;
       }
     }
-    if (changed) this.onChange();
     return changed;
+  }
+
+  async loadChunk(node) {
+    node.chunkInFlight = true;
+    this.chunksLoading++;
+    try {
+      const buffer = await getChunk(this.sid, node.key);
+      this.chunkBytes += buffer.byteLength;
+      this.chunksFetched++;
+      this.addChunk(node.key, decodeChunk(buffer, node.key));
+      node.needsChunk = false;
+    } catch (error) {
+      this.failed++;
+      node.chunkFailed = true; // retried after the next refresh, not every frame
+      console.warn('hierarchy chunk load failed', error);
+    } finally {
+      node.chunkInFlight = false;
+      this.chunksLoading--;
+      this.onChange();
+    }
+  }
+
+  // Fresh versions of every loaded chunk (while colors change): changed
+  // nodes reload. Resolves to { changed, identity } (a new identity means
+  // the map was re-ingested: the caller starts over).
+  async refresh() {
+    let changed = 0;
+    let identity = this.identity;
+    for (const node of this.nodes.values()) node.chunkFailed = false;
+    for (const key of [...this.chunks]) {
+      const chunk = decodeChunk(await getChunk(this.sid, key, { revalidate: true }), key);
+      identity = chunk.header.identity;
+      if (identity !== this.identity) break;
+      this.points = chunk.header.points;
+      changed += this.addChunk(key, chunk);
+    }
+    if (changed) this.onChange();
+    return { changed, identity };
   }
 
   setMode(mode) {
@@ -113,6 +170,7 @@ export class PointOctree {
     };
     const queue = [{ node: this.root, priority: priorityOf(this.root) }];
     const selected = [];
+    const wanted = []; // proxies to refine, by priority
     let used = 0;
     while (queue.length) {
       // The largest screen-space error first (a binary heap is not needed
@@ -127,8 +185,10 @@ export class PointOctree {
       used += node.points;
       node.priority = priority;
       selected.push(node);
-      if (priority > REFINE_PIXELS)
-        for (const child of node.children) queue.push({ node: child, priority: priorityOf(child) });
+      if (priority > REFINE_PIXELS) {
+        if (node.needsChunk) wanted.push(node);
+        else for (const child of node.children) queue.push({ node: child, priority: priorityOf(child) });
+      }
     }
     const tick = ++this.clock;
     for (const node of selected) {
@@ -154,7 +214,23 @@ export class PointOctree {
     }
     this.renderedPoints = rendered;
     this.schedule();
+    this.scheduleChunks(wanted);
     this.evict();
+  }
+
+  // Deeper chunks wait for the first frame (or for every selected node to
+  // have points): the first frame needs only the root chunk and the
+  // visible coarse nodes, and a chunk request would take one of the
+  // daemon's threads from them. Chunks are a few kB; refining a moment
+  // later costs little.
+  scheduleChunks(wanted) {
+    this.wantedChunks = wanted.filter((n) => !n.chunkFailed).length;
+    const missing = this.selected.some((n) => !n.object && n.failedAt !== n.version + this.mode);
+    if (missing && this.renderedPoints === 0) return;
+    for (const node of wanted) {
+      if (this.chunksLoading >= MAX_CONCURRENT_CHUNKS) break;
+      if (!node.chunkInFlight && !node.chunkFailed) this.loadChunk(node);
+    }
   }
 
   needsLoad(node) {
@@ -179,7 +255,15 @@ export class PointOctree {
     const version = node.version;
     const mode = this.mode;
     try {
-      const res = await fetch(nodeUrl(this.sid, node.key, mode, version));
+      const url = nodeUrl(this.sid, node.key, mode, version);
+      // The page may have started this one already (index.html).
+      const pre = window.limnerPrefetch && window.limnerPrefetch.node;
+      let res = null;
+      if (pre && pre.url === url) {
+        window.limnerPrefetch.node = null;
+        res = await pre.response.catch(() => null);
+      }
+      if (!res) res = await fetch(url);
       if (!res.ok) throw new Error(`${node.key}: HTTP ${res.status}`);
       const data = decodeNode(await res.arrayBuffer());
       this.fetched++;
@@ -244,7 +328,12 @@ export class PointOctree {
 
   // Nothing in flight and every selected node current (test hook).
   get idle() {
-    return this.loading === 0 && this.selected.every((n) => !this.needsLoad(n));
+    return (
+      this.loading === 0 &&
+      this.chunksLoading === 0 &&
+      !this.wantedChunks &&
+      this.selected.every((n) => !this.needsLoad(n))
+    );
   }
 
   // The drawn point nearest to the viewer within `radius` pixels of (x, y)
