@@ -37,7 +37,7 @@ struct ColorizeOptions {
   // and a coloring scene above it is colored in horizontal strips of the
   // image (same candidates, up to float rounding). 0 = no bound. Maps below
   // it (the default synthetic bundle) are unaffected.
-  size_t max_scene_points = 4'000'000;
+  size_t max_scene_points = 2'000'000;
   AlignOptions align;
   int threads = 0;  // 0 = all cores
   bool progress = false;

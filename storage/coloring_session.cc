@@ -1,7 +1,6 @@
 #include "storage/coloring_session.h"
 
 #include <fcntl.h>
-#include <malloc.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -24,6 +23,7 @@
 #include "engine/scene.h"
 #include "engine/scoring.h"
 #include "storage/candidate_spill.h"
+#include "storage/process_memory.h"
 #include "storage/spatial_index.h"
 #include "storage/tile_cache.h"
 #include "storage/tile_store.h"
@@ -167,11 +167,6 @@ void AddTileExposure(const std::vector<CandidateList>& per_image, const TileData
     b = e;
   }
 }
-
-// Stages free big buffers of many sizes (ingest blocks, halo gathers, a
-// scene's arrays); glibc keeps freed heap pages mapped, so without this one
-// stage's peak would stay resident under the next. Cheap (a page walk).
-void ReleaseFreedMemory() { ::malloc_trim(0); }
 
 }  // namespace
 

@@ -90,7 +90,7 @@ std::string RunKey(const Bundle& bundle, const ColorizeOptions& o) {
   s << "refine " << o.refine << " prior " << o.prior_reprojection_px << " rejected "
     << o.rejected_reprojection_px << " align_margin " << o.align_frustum_margin_px << " scene "
     << o.scene.min_range_m << " " << o.scene.max_range_m << " " << o.scene.frustum_margin_px
-    << " neighbors " << o.normals.neighbors << "\n";
+    << " neighbors " << o.normals.neighbors << " max_scene " << o.max_scene_points << "\n";
   char hex[17];
   std::snprintf(hex, sizeof(hex), "%016llx", static_cast<unsigned long long>(Fnv1a(s.str())));
   return hex;
@@ -251,6 +251,9 @@ void AddColorizeCommand(CLI::App& app) {
                   "tile store directory, kept for reruns (default: a temporary one)");
   cmd->add_option("--cache-mb", args->cache_mb, "tile cache bound in MB (default 512)");
   cmd->add_option("--max-range", args->options.scene.max_range_m, "scene range limit in metres");
+  cmd->add_option("--max-scene-points", args->options.max_scene_points,
+                  "bound on a job's scene: larger alignment scenes are thinned and larger "
+                  "coloring scenes go in image strips (0 = no bound)");
   cmd->add_option("--prior-reprojection-px", args->options.prior_reprojection_px,
                   "reprojection error assumed for unrefined images");
   cmd->add_option("--incidence95", args->options.score.incidence95_deg,

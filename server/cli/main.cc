@@ -6,8 +6,10 @@
 
 #include "engine/core/check.h"
 #include "server/cli/commands.h"
+#include "storage/process_memory.h"
 
 int main(int argc, char** argv) {
+  limner::storage::ConfigureAllocatorForLargeMaps();
   CLI::App app{"limner: color LiDAR maps from cameras that are not rigidly mounted"};
   app.require_subcommand(1);
   limner::cli::AddColorizeCommand(app);

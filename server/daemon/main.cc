@@ -22,6 +22,7 @@
 #include "server/daemon/router.h"
 #include "server/daemon/routes.h"
 #include "server/daemon/task_queue.h"
+#include "storage/process_memory.h"
 #include "storage/session_store.h"
 
 namespace limner::daemon {
@@ -321,6 +322,7 @@ int Run(const Flags& flags) {
 }  // namespace limner::daemon
 
 int main(int argc, char** argv) {
+  limner::storage::ConfigureAllocatorForLargeMaps();
   // Blocked before any thread starts, so every thread inherits the mask and
   // only the signal thread receives them.
   sigset_t signals;

@@ -120,6 +120,26 @@ bool MatchesEtag(const httplib::Request& req, const std::string& etag) {
   return !inm.empty() && (inm == "*" || inm.find(etag) != std::string::npos);
 }
 
+// Content that changes without a URL change (hierarchies while a session
+// processes): tagged, revalidated every time, 304 when the client has it.
+bool NotModified(const httplib::Request& req, httplib::Response& res, const std::string& etag) {
+  res.set_header("ETag", etag);
+  res.set_header("Cache-Control", "no-cache");
+  if (!MatchesEtag(req, etag)) return false;
+  res.status = 304;
+  return true;
+}
+
+MergeMode ModeParam(const httplib::Request& req) {
+  const std::string text = Param(req, "mode");
+  if (text.empty()) return MergeMode::kReliability;
+  try {
+    return ParseMergeMode(text);
+  } catch (const std::exception&) {
+    throw ApiError(400, "bad_param", "query parameter 'mode' must be reliability, first or mean");
+  }
+}
+
 bool AcceptsGzip(const httplib::Request& req) {
   return req.get_header_value("Accept-Encoding").find("gzip") != std::string::npos;
 }
@@ -227,12 +247,7 @@ void AddTileRoutes(Router& router, DaemonContext& ctx) {
                const std::string json = server->HierarchyJson();
                char etag[32];
                std::snprintf(etag, sizeof(etag), "\"h%016zx\"", std::hash<std::string>{}(json));
-               res.set_header("ETag", etag);
-               res.set_header("Cache-Control", "no-cache");
-               if (MatchesEtag(req, etag)) {
-                 res.status = 304;
-                 return;
-               }
+               if (NotModified(req, res, etag)) return;
                SendPayload(req, res, hierarchies->Get(etag, json), "application/json");
              });
 
@@ -264,16 +279,7 @@ void AddTileRoutes(Router& router, DaemonContext& ctx) {
                              const httplib::ContentReader*) {
                const std::string key = req.matches[2];
                CheckNodeKey(key);
-               MergeMode mode = MergeMode::kReliability;
-               const std::string mode_text = Param(req, "mode");
-               if (!mode_text.empty()) {
-                 try {
-                   mode = ParseMergeMode(mode_text);
-                 } catch (const std::exception&) {
-                   throw ApiError(400, "bad_param",
-                                  "query parameter 'mode' must be reliability, first or mean");
-                 }
-               }
+               const MergeMode mode = ModeParam(req);
                auto server = servers->Get(*ctx.store, req.matches[1]);
                const std::string version = server->NodeVersion(key);
                if (version.empty())
@@ -312,12 +318,7 @@ void AddTileRoutes(Router& router, DaemonContext& ctx) {
                              const httplib::ContentReader*) {
                auto server = servers->Get(*ctx.store, req.matches[1]);
                const std::string etag = "\"pm" + server->identity() + "\"";
-               res.set_header("ETag", etag);
-               res.set_header("Cache-Control", "no-cache");
-               if (MatchesEtag(req, etag)) {
-                 res.status = 304;
-                 return;
-               }
+               if (NotModified(req, res, etag)) return;
                res.set_content(server->Potree().metadata, "application/json");
              });
   router.Add("GET", "/api/v1/sessions/{sid}/potree/hierarchy.bin",
@@ -325,12 +326,7 @@ void AddTileRoutes(Router& router, DaemonContext& ctx) {
                              const httplib::ContentReader*) {
                auto server = servers->Get(*ctx.store, req.matches[1]);
                const std::string etag = "\"ph" + server->identity() + "\"";
-               res.set_header("ETag", etag);
-               res.set_header("Cache-Control", "no-cache");
-               if (MatchesEtag(req, etag)) {
-                 res.status = 304;
-                 return;
-               }
+               if (NotModified(req, res, etag)) return;
                const std::string& bytes = server->Potree().hierarchy;  // lives with the server
                res.set_header("Accept-Ranges", "bytes");
                res.set_content_provider(
@@ -342,16 +338,7 @@ void AddTileRoutes(Router& router, DaemonContext& ctx) {
   router.Add("GET", "/api/v1/sessions/{sid}/potree/octree.bin",
              [&ctx, servers](const httplib::Request& req, httplib::Response& res,
                              const httplib::ContentReader*) {
-               MergeMode mode = MergeMode::kReliability;
-               const std::string mode_text = Param(req, "mode");
-               if (!mode_text.empty()) {
-                 try {
-                   mode = ParseMergeMode(mode_text);
-                 } catch (const std::exception&) {
-                   throw ApiError(400, "bad_param",
-                                  "query parameter 'mode' must be reliability, first or mean");
-                 }
-               }
+               const MergeMode mode = ModeParam(req);
                auto server = servers->Get(*ctx.store, req.matches[1]);
                const auto& offsets = server->Potree().offsets;
                // Colors change while the session processes: no ETag, revalidate.

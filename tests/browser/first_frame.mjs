@@ -20,7 +20,9 @@ if (!url || !sid || !outJson) {
 
 const browser = await launchChromium();
 const context = browser.context;
-const result = { url: `${url}/?session=${sid}` };
+// VIEW=NAME: open the page looking through that image (?view=).
+const view = process.env.VIEW ? `&view=${encodeURIComponent(process.env.VIEW)}` : "";
+const result = { url: `${url}/?session=${sid}${view}` };
 let code = 0;
 try {
   const page = await context.newPage();

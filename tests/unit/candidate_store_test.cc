@@ -16,6 +16,7 @@
 #include "storage/ingest.h"
 #include "storage/tile_cache.h"
 #include "storage/tile_store.h"
+#include "tests/unit/temp_dir.h"
 
 namespace limner::storage {
 namespace {
@@ -23,12 +24,11 @@ namespace {
 namespace fs = std::filesystem;
 
 struct Fixture {
-  std::string dir;
+  testing::TempDir tmp{"limner_candidates"};
+  std::string dir = tmp.path();
   uint32_t points = 0;
   std::unique_ptr<TileStore> store;
   Fixture() {
-    char tmpl[] = "/tmp/limner_candidates_XXXXXX";
-    dir = ::mkdtemp(tmpl);
     std::mt19937 rng(2);
     std::uniform_real_distribution<double> u(0, 1);
     PointCloud c;
@@ -41,7 +41,6 @@ struct Fixture {
     store = std::make_unique<TileStore>(dir + "/store");
     points = static_cast<uint32_t>(c.size());
   }
-  ~Fixture() { fs::remove_all(dir); }
 };
 
 // What an image job yields: some points, each with one candidate.

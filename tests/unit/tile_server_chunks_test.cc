@@ -22,6 +22,8 @@
 #include "storage/ingest.h"
 #include "storage/lod.h"
 #include "storage/tile_server.h"
+#include "tests/unit/random_cloud.h"
+#include "tests/unit/temp_dir.h"
 
 namespace limner::storage {
 namespace {
@@ -99,18 +101,10 @@ Chunk Decode(const std::string& b, const std::string& root_key) {
 }
 
 struct Fixture {
-  std::string dir, store_dir;
+  testing::TempDir tmp{"limner_chunks"};
+  std::string dir = tmp.path(), store_dir;
   Fixture() {
-    char tmpl[] = "/tmp/limner_chunks_XXXXXX";
-    dir = ::mkdtemp(tmpl);
-    std::mt19937 rng(7);
-    std::uniform_real_distribution<double> u(0, 1);
-    PointCloud cloud;
-    for (int i = 0; i < 60000; ++i) {
-      cloud.positions.emplace_back(512345.25 + 70 * u(rng), 4.1e6 + 30 * u(rng), 80 + 5 * u(rng));
-      cloud.intensity.push_back(static_cast<float>(255 * u(rng)));
-    }
-    WritePointCloudPly(dir + "/map.ply", cloud, true);
+    WritePointCloudPly(dir + "/map.ply", testing::RandomUtmBlock(60000, 7), true);
     IngestOptions o;
     o.tile_size_m = 16;
     // A coarse sampling grid: a hierarchy deeper than one chunk.
@@ -119,7 +113,6 @@ struct Fixture {
     store_dir = dir + "/store";
     IngestMap(dir + "/map.ply", store_dir, o);
   }
-  ~Fixture() { fs::remove_all(dir); }
 };
 
 // Every chunk reachable from the root, by root key.

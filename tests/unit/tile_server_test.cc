@@ -25,6 +25,8 @@
 #include "storage/lod.h"
 #include "storage/tile_cache.h"
 #include "storage/tile_store.h"
+#include "tests/unit/random_cloud.h"
+#include "tests/unit/temp_dir.h"
 
 namespace limner::storage {
 namespace {
@@ -68,25 +70,16 @@ Decoded Decode(const std::string& b) {
 }
 
 struct Fixture {
-  std::string dir, store_dir;
-  PointCloud cloud;
+  testing::TempDir tmp{"limner_tile_server"};
+  std::string dir = tmp.path(), store_dir;
+  PointCloud cloud = testing::RandomUtmBlock(40000, 4);
   Fixture() {
-    char tmpl[] = "/tmp/limner_tile_server_XXXXXX";
-    dir = ::mkdtemp(tmpl);
-    std::mt19937 rng(4);
-    std::uniform_real_distribution<double> u(0, 1);
-    for (int i = 0; i < 40000; ++i) {
-      // UTM-sized coordinates: float32 world positions would be off by 0.25 m.
-      cloud.positions.emplace_back(512345.25 + 70 * u(rng), 4.1e6 + 30 * u(rng), 80 + 5 * u(rng));
-      cloud.intensity.push_back(static_cast<float>(255 * u(rng)));
-    }
     WritePointCloudPly(dir + "/map.ply", cloud, true);
     IngestOptions o;
     o.tile_size_m = 16;
     store_dir = dir + "/store";
     IngestMap(dir + "/map.ply", store_dir, o);
   }
-  ~Fixture() { fs::remove_all(dir); }
 };
 
 TEST(TileServer, NodesHoldEveryPointOnceAtSubMillimetrePrecision) {
@@ -272,7 +265,9 @@ TEST(TileServer, NodeFilesHoldTheEncodedCoarseNodesAndFollowColorChanges) {
   const Decoded d = Decode(served->body);
   std::set<uint32_t> in_first(first.source_index.begin(), first.source_index.end());
   for (uint32_t i = 0; i < d.n; ++i)
-    if (in_first.count(d.index[i])) EXPECT_EQ(d.rgb[3 * i + 1], 220);
+    if (in_first.count(d.index[i])) {
+      EXPECT_EQ(d.rgb[3 * i + 1], 220);
+    }
 }
 
 }  // namespace

@@ -105,7 +105,9 @@ TEST(Visibility, FlagsDepthEdgesAndBorders) {
     EXPECT_EQ(near_border, (c.flags & kCandidateNearBorder) != 0);
     // Points far from the wall's silhouette (at u,v ~ 160 +- 60) are not edges.
     const float du = std::abs(c.u - 160), dv = std::abs(c.v - 120);
-    if (du < 40 && dv < 40) EXPECT_FALSE(c.flags & kCandidateAtDepthEdge) << c.u << "," << c.v;
+    if (du < 40 && dv < 40) {
+      EXPECT_FALSE(c.flags & kCandidateAtDepthEdge) << c.u << "," << c.v;
+    }
   }
   // The wall's rim is an edge: wall points near u = 160 +- 60 are flagged.
   int rim = 0, rim_flagged = 0;

@@ -256,7 +256,58 @@ async function loadHierarchy(sid) {
   state.octree = octree;
   scene.add(octree.group);
   frameView(octree.bounds);
+  await loadImageViews(sid);
 }
+
+// ---- views from the session's images ----
+
+// The images' poses (refined where refined), to look at the map through
+// any of them: the quickest check that an image's colors landed where its
+// pixels are. ?view=NAME opens the page that way.
+async function loadImageViews(sid) {
+  const select = $('view-from');
+  select.length = 1;
+  state.images = [];
+  try {
+    state.images = await api.getImages(sid);
+  } catch (error) {
+    return; // the orbit view still works
+  }
+  if (sid !== state.sid) return;
+  for (const im of state.images) {
+    const option = document.createElement('option');
+    option.value = im.name;
+    option.textContent = `${im.name} (${im.status})`;
+    select.appendChild(option);
+  }
+  const wanted = new URLSearchParams(location.search).get('view');
+  if (wanted && state.images.some((im) => im.name === wanted)) viewFromImage(wanted);
+}
+
+function viewFromImage(name) {
+  $('view-from').value = name;
+  const im = (state.images || []).find((x) => x.name === name);
+  if (!im || !state.octree) {
+    if (state.octree) frameView(state.octree.bounds);
+    return;
+  }
+  // T_world_camera, row-major: the centre is its last column, the optical
+  // axis (camera +z) its third; positions in the scene are relative to the
+  // octree's offset.
+  const T = im.T_world_camera;
+  const o = state.octree.offset;
+  const centre = new THREE.Vector3(T[3] - o[0], T[7] - o[1], T[11] - o[2]);
+  const axis = new THREE.Vector3(T[2], T[6], T[10]).normalize();
+  const box = state.octree.bounds;
+  // Orbit about a point ahead on the axis, as far as the map's middle.
+  const ahead = Math.max(1, box.getCenter(new THREE.Vector3()).sub(centre).dot(axis));
+  camera.position.copy(centre);
+  controls.target.copy(centre).addScaledVector(axis, ahead);
+  camera.lookAt(controls.target);
+  controls.update();
+  requestRender();
+}
+$('view-from').addEventListener('change', (e) => viewFromImage(e.target.value));
 
 async function refreshHierarchy(sid) {
   try {
