@@ -21,7 +21,9 @@ if (!url || !sid || !outJson) {
 const browser = await launchChromium();
 const context = browser.context;
 // VIEW=NAME: open the page looking through that image (?view=).
-const view = process.env.VIEW ? `&view=${encodeURIComponent(process.env.VIEW)}` : "";
+const view = process.env.VIEW
+  ? `&view=${encodeURIComponent(process.env.VIEW)}`
+  : "";
 const result = { url: `${url}/?session=${sid}${view}` };
 let code = 0;
 try {
