@@ -96,7 +96,6 @@ size_t ColorizeFromSource(const SceneSource& scenes, const Camera& camera,
   // z-buffer cell), so the cells of a strip are the whole image's cells.
   const int step = std::max(kStripOverlapPx, (camera.height / strips + kStripOverlapPx - 1) /
                                                  kStripOverlapPx * kStripOverlapPx);
-  CandidateList own;
   for (int core0 = 0; core0 < camera.height; core0 += step) {
     const int core1 = std::min(camera.height, core0 + step);
     const int y0 = std::max(0, core0 - kStripOverlapPx);
@@ -114,20 +113,27 @@ size_t ColorizeFromSource(const SceneSource& scenes, const Camera& camera,
                     options.colorizer, &part);
       scene_points += scene.size();
     }  // the strip's scene goes before its candidates are handed on
-    own.clear();
+    // The strip's own rows, in place; the border flag of the image's top
+    // and bottom rows is the strip's where they coincide, and never set at
+    // a cut.
+    size_t kept = 0;
     for (Candidate c : part) {
       c.v += static_cast<float>(y0);
-      // The strip's own rows; the border flag of the image's top and bottom
-      // rows is the strip's where they coincide, and never set at a cut.
-      if (c.v < core0 || c.v >= core1) continue;
-      own.push_back(c);
+      if (c.v >= core0 && c.v < core1) part[kept++] = c;
     }
+    part.resize(kept);
     // Stable per run: a k-way merge of the runs (ties to the earlier run)
     // is then the stable sort of their concatenation.
-    std::stable_sort(own.begin(), own.end(),
-                     [](const Candidate& a, const Candidate& b) { return a.point < b.point; });
-    *num_candidates += own.size();
-    sink(&own);
+    // (Usually sorted already, scenes being in point order; stable_sort
+    // would still take a buffer as large as the strip's candidates.)
+    const auto by_point = [](const Candidate& a, const Candidate& b) { return a.point < b.point; };
+    if (!std::is_sorted(part.begin(), part.end(), by_point))
+      std::stable_sort(part.begin(), part.end(), by_point);
+    *num_candidates += part.size();
+    sink(&part);
+    // Not kept for the next strip: the largest strip's candidates would
+    // stay resident under every later one.
+    CandidateList().swap(part);
   }
   return scene_points;
 }

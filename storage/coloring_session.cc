@@ -76,6 +76,10 @@ class StoreSceneSource : public SceneSource {
     q.margin_px = options.frustum_margin_px;
     const FrustumResult hits = index_.QueryFrustum(camera, world_from_camera, q);
     *scene = Scene();
+    // The previous scene of this job (the alignment's, the last strip's)
+    // is gone by now: its pages go back before this one is built, or a
+    // job's peak would be two scenes.
+    ReleaseFreedMemory();
     scene->origin = origin_;
     // Reserved for every point of the tiles hit: an upper bound that costs
     // address space only (untouched pages are never resident), where
@@ -88,9 +92,11 @@ class StoreSceneSource : public SceneSource {
     scene->normals.reserve(bound);
     scene->spacing.reserve(bound);
     if (store_.has_intensity()) scene->intensity.reserve(bound);
+    SurfaceGeometry g;
+    std::string buffer;
     for (uint32_t id : hits.tiles) {
       const auto tile = cache_->Get(id);
-      const SurfaceGeometry g = ReadTileGeometry(store_, cache_, id);
+      ReadTileGeometry(store_, cache_, id, &g, &buffer);
       ExtractSceneWithIds(g, tile->intensity.empty() ? nullptr : &tile->intensity,
                           tile->source_index.data(), camera, world_from_camera, options, scene);
     }

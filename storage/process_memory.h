@@ -6,10 +6,14 @@
 
 namespace limner::storage {
 
-// Call once at start, before threads: allocations of 4 MB and more get
-// their own mappings, returned to the system when freed. glibc's default
-// threshold rises with every large free (up to 32 MB), so the big arrays of
-// a huge scene would otherwise land on the heap and fragment it.
+// Allocations of this size and more get their own mappings.
+constexpr int kLargeAllocationBytes = 4 << 20;
+
+// Call once at start, before threads: allocations of kLargeAllocationBytes
+// and more get their own mappings, returned to the system when freed.
+// glibc's default threshold rises with every large free (up to 32 MB), so
+// the big arrays of a huge scene would otherwise land on the heap and
+// fragment it. MALLOC_MMAP_THRESHOLD_ in the environment overrides this.
 void ConfigureAllocatorForLargeMaps();
 
 // Returns freed heap pages to the system (all arenas). Cheap: a page walk.

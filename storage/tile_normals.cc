@@ -281,27 +281,38 @@ TileNormalResult EstimateTileNormals(const TileStore& store, TileCache* cache,
   return r;
 }
 
-SurfaceGeometry ReadTileGeometry(const TileStore& store, TileCache* cache, uint32_t id) {
+void ReadTileGeometry(const TileStore& store, TileCache* cache, uint32_t id, SurfaceGeometry* g,
+                      std::string* buffer) {
   const auto tile = cache->Get(id);
-  SurfaceGeometry g;
-  g.origin = tile->origin;
-  g.positions = tile->positions;
+  g->origin = tile->origin;
+  g->positions.assign(tile->positions.begin(), tile->positions.end());
   const std::string path = NormalsPath(store, id);
-  std::string buf;
+  std::string& buf = *buffer;
   {
-    std::ifstream in(path, std::ios::binary);
+    std::ifstream in(path, std::ios::binary | std::ios::ate);
     LIMNER_CHECK(in, path << ": missing; run the normals stage (limner ingest --normals)");
-    buf.assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+    const std::streamoff size = in.tellg();
+    LIMNER_CHECK(size >= 0, path << ": cannot read its size");
+    buf.resize(static_cast<size_t>(size));
+    in.seekg(0);
+    in.read(buf.data(), size);
+    LIMNER_CHECK(in.gcount() == size, path << ": short read");
   }
   const size_t n = tile->size();
   LIMNER_CHECK(buf.size() == 8 + n * 16 + 8, path << ": size does not match tile " << id);
   uint64_t sum;
   std::memcpy(&sum, buf.data() + buf.size() - 8, 8);
   LIMNER_CHECK(sum == Checksum64(buf.data(), buf.size() - 8), path << ": checksum mismatch");
-  g.normals.resize(n);
-  g.spacing.resize(n);
-  std::memcpy(static_cast<void*>(g.normals.data()), buf.data() + 8, n * 12);
-  std::memcpy(g.spacing.data(), buf.data() + 8 + n * 12, n * 4);
+  g->normals.resize(n);
+  g->spacing.resize(n);
+  std::memcpy(static_cast<void*>(g->normals.data()), buf.data() + 8, n * 12);
+  std::memcpy(g->spacing.data(), buf.data() + 8 + n * 12, n * 4);
+}
+
+SurfaceGeometry ReadTileGeometry(const TileStore& store, TileCache* cache, uint32_t id) {
+  SurfaceGeometry g;
+  std::string buffer;
+  ReadTileGeometry(store, cache, id, &g, &buffer);
   return g;
 }
 

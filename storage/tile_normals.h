@@ -48,5 +48,9 @@ bool TileNormalsComplete(const TileStore& store, const TileNormalOptions& option
 // The tile as the per-image stages consume it: positions relative to the
 // tile origin, normals and spacing from EstimateTileNormals.
 SurfaceGeometry ReadTileGeometry(const TileStore& store, TileCache* cache, uint32_t tile_id);
+// The same into *g and through *buffer, reusing their memory: a scene cut
+// from hundreds of tiles would otherwise fault in fresh pages for every one.
+void ReadTileGeometry(const TileStore& store, TileCache* cache, uint32_t tile_id,
+                      SurfaceGeometry* g, std::string* buffer);
 
 }  // namespace limner::storage

@@ -12,6 +12,7 @@
 #                the rig's images stay few and the map dense)
 #   REFINE=0     colorize with --no-refine (refinement is on by default)
 #   KEEP=1       keep WORK_DIR (default: removed at the end, it is large)
+#   NICE=        run colorize at normal priority (default: under nice)
 # Disk: ~50 bytes per point for the bundle, ~150 for the store, the
 # spilled candidates and the output.
 set -euo pipefail
@@ -29,7 +30,7 @@ fi
 refine=()
 [ "${REFINE:-1}" = 0 ] && refine=(--no-refine)
 rm -rf "$WORK/store" "$WORK/colored.ply"
-/usr/bin/time -v nice "$L" colorize "$BUNDLE_DIR" --out "$WORK/colored.ply" --report "$WORK/report.json" \
+/usr/bin/time -v ${NICE-nice} "$L" colorize "$BUNDLE_DIR" --out "$WORK/colored.ply" --report "$WORK/report.json" \
   --data "$WORK/store" --cache-mb 512 "${refine[@]}" 2>"$WORK/colorize.log"
 grep -E '^colorize: (ingested|normals|image [0-9]+/|[0-9]+ of [0-9]+ image jobs|finished|[0-9]+ of [0-9]+ points)' "$WORK/colorize.log" || true
 rss_kb=$(grep 'Maximum resident' "$WORK/colorize.log" | awk '{print $NF}')
