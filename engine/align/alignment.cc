@@ -41,6 +41,10 @@ void AlignOptions::Validate() const {
   LIMNER_CHECK(wide_candidates >= 1 && wide_keep >= 0 && wide_samples >= 100,
                "wide_candidates >= 1, wide_keep >= 0, wide_samples >= 100");
   LIMNER_CHECK(min_edge_gain >= 0 && min_edge_gain < 1, "min_edge_gain must be in [0, 1)");
+  LIMNER_CHECK(nid_edge_weight >= 0 && nid_fine_edge_weight >= 0,
+               "nid_edge_weight and nid_fine_edge_weight must be >= 0");
+  LIMNER_CHECK(edge_trust_inliers[0] >= 0 && edge_trust_inliers[1] > edge_trust_inliers[0],
+               "edge_trust_inliers must be increasing and >= 0");
 }
 
 namespace {
@@ -475,6 +479,44 @@ double MedianDepth(const NidSamples& s, const Pose& T) {
   return z[z.size() / 2];
 }
 
+// Mean clipped point-to-edge distance (full-resolution px) for the
+// photometric searches, which evaluate it thousands of times: float
+// projection and a bilinear distance lookup (continuous in the pose, unlike
+// the nearest-pixel lookup, and ~3x cheaper than the bicubic of Chamfer).
+struct FastEdgeScore {
+  std::vector<Eigen::Vector3f> local;
+  const DistanceLevel* level = nullptr;
+  float clip = 10;
+
+  double operator()(const Camera& camera, const Pose& T) const {
+    if (local.empty()) return 0;
+    const Eigen::Matrix3f R = T.R.cast<float>();
+    const Eigen::Vector3f t = T.t.cast<float>();
+    const int w = level->width, h = level->height;
+    const float* dt = level->dt.data();
+    double sum = 0;
+    for (const Eigen::Vector3f& p : local) {
+      const Eigen::Vector3f pc = R * p + t;
+      float uv[2];
+      float d = clip;
+      if (camera.Project(pc.data(), uv)) {
+        const float c = level->ToLevel(uv[0]), r = level->ToLevel(uv[1]);
+        if (c >= 0 && r >= 0 && c < w - 1 && r < h - 1) {
+          const int x = static_cast<int>(c), y = static_cast<int>(r);
+          const float fx = c - x, fy = r - y;
+          const float* a = dt + static_cast<size_t>(y) * w + x;
+          const float* b = a + w;
+          const float v =
+              (1 - fy) * ((1 - fx) * a[0] + fx * a[1]) + fy * ((1 - fx) * b[0] + fx * b[1]);
+          d = std::min(clip, v * level->scale);
+        }
+      }
+      sum += d;
+    }
+    return sum / local.size();
+  }
+};
+
 struct NidSearchSetup {
   int level = 0;
   double step = 0.5, min_step = 0.02;  // in degrees (translation: unit_m per degree)
@@ -483,6 +525,9 @@ struct NidSearchSetup {
   int max_evaluations = 300;
   const Pose* start = nullptr;  // bounds are measured from it
   double max_rot_deg = 10, max_centre_m = 0.5;
+  // Minimizes NID + edge_weight * (mean clipped edge distance) / clip.
+  double edge_weight = 0;
+  const FastEdgeScore* edges = nullptr;
 };
 
 // Hooke-Jeeves pattern search of the NID over the left perturbation of T0
@@ -516,7 +561,8 @@ Pose NidSearch(NidContext* ctx, const SampleSet& s, const Pose& T0, const NidSea
         return e.second;
       }
     }
-    const double v = NidAt(ctx, s, T, st.level);
+    double v = NidAt(ctx, s, T, st.level);
+    if (st.edge_weight > 0) v += st.edge_weight * (*st.edges)(*ctx->camera, T) / st.edges->clip;
     seen.emplace_back(x, v);
     return v;
   };
@@ -789,6 +835,27 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
     starts.push_back(best);
     starts.push_back(T);
     NidSearchSetup st = bounds;
+    // The polish minimizes NID plus a share of the edge score: on a sparse
+    // real scan the NID's basin is flat and its floor biased by a few tenths
+    // of a degree (from the reference the NID alone walks 0.4 deg away to a
+    // lower value), and the edges, whose errors are of another kind, pull
+    // against that. The share follows how well the edges fit at the edge
+    // result: on a scan whose intensity edges are mostly texture (few of
+    // them on an image edge) the NID is left alone.
+    FastEdgeScore fast_edges;
+    double edge_trust = 0;
+    if (options.nid_edge_weight > 0 || options.nid_fine_edge_weight > 0) {
+      const double inl =
+          Chamfer(edges, T, camera, full, kScoreClip, options.inlier_gate_px).inlier_fraction;
+      edge_trust = std::clamp((inl - options.edge_trust_inliers[0]) /
+                                  (options.edge_trust_inliers[1] - options.edge_trust_inliers[0]),
+                              0.0, 1.0);
+      for (const auto& p : edges.local) fast_edges.local.push_back(p.cast<float>());
+      fast_edges.level = &pyramid.level(0);
+      fast_edges.clip = static_cast<float>(kScoreClip);
+      st.edges = &fast_edges;
+    }
+    st.edge_weight = options.nid_edge_weight * edge_trust;
     st.level = l1;
     st.step = 0.25, st.min_step = 0.04;
     st.max_evaluations = 120;
@@ -799,6 +866,11 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
       if (dup) continue;
       double vc;
       const Pose P = NidSearch(&ctx, half, c, st, &vc);
+      // Ranked (and tested for ambiguity) by the NID alone: the edge term
+      // moves the poses, but counting it in the ranking too would separate
+      // distinct basins that the photometric score cannot tell apart, and the
+      // ambiguity guard would stop seeing them.
+      if (st.edge_weight > 0) vc = NidAt(&ctx, half, P, l1);
       polished.emplace_back(vc, P);
     }
     std::sort(polished.begin(), polished.end(),
@@ -854,6 +926,7 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
     st.level = 0;
     st.step = 0.04, st.min_step = 0.005;
     st.max_evaluations = 300;
+    st.edge_weight = options.nid_fine_edge_weight * edge_trust;
     T = NidSearch(&ctx, fine, T, st, &v);
     record("nidf", T);
   }

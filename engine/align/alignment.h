@@ -67,6 +67,17 @@ struct AlignOptions {
   // on sparse real scans the polish from different starts scatters a few
   // tenths of a degree within one basin.
   double ambiguity_px = 8.0, ambiguity_nid = 0.002, ambiguity_deg = 0.75;
+  // The multi-start (half-resolution) photometric polish minimizes
+  // NID + w * (mean edge distance clipped at 10 px) / 10 with
+  // w = nid_edge_weight * trust, the full-resolution polish the same with
+  // nid_fine_edge_weight; trust is the edge inlier fraction at the edge
+  // result ramped from 0 at edge_trust_inliers[0] to 1 at [1]. Measured on
+  // the four OpenCalib scenes from four 5.2 deg starts each (16 runs): mean
+  // refined rotation error 0.25 -> 0.16 deg (multi-start term alone 0.19,
+  // fine term alone 0.24); the fine term also halves the photometric bias
+  // on the synthetic street (last stage 3.3 -> 1.8 cm, 0.04 -> 0.03 deg).
+  double nid_edge_weight = 0.06, nid_fine_edge_weight = 0.24;
+  double edge_trust_inliers[2] = {0.5, 0.7};
   // At least this fraction of the LiDAR edge points within inlier_gate_px
   // of an image edge at the end.
   double min_inlier_fraction = 0.3;

@@ -4,7 +4,7 @@
 //
 // Development driver: `align_benchmark --bundle DIR [--perturb DEG M]
 // [--rpy ROLL PITCH YAW] [--max-images N] [--json FILE] [--hp SIGMA RADIUS]
-// [--wide DEG STEP]` runs AlignImage on every image of a session bundle and
+// [--wide DEG STEP] [--opt NAME VALUE]...` runs AlignImage on every image of a session bundle and
 // prints per-image errors against DIR/ground_truth/reference_poses.txt.
 #include <benchmark/benchmark.h>
 
@@ -93,6 +93,31 @@ int RunBundle(int argc, char** argv) {
     } else if (a == "--wide" && i + 2 < argc) {
       o.align.wide_search_deg = std::atof(argv[++i]);
       o.align.wide_step_deg = std::atof(argv[++i]);
+    } else if (a == "--opt" && i + 2 < argc) {
+      // Development sweeps: --opt NAME VALUE for a few numeric options.
+      const std::string name = argv[++i];
+      const double v = std::atof(argv[++i]);
+      AlignOptions& al = o.align;
+      if (name == "translation_prior_px") {
+        al.translation_prior_px = v;
+      } else if (name == "nid_fine_samples") {
+        al.nid_fine_samples = static_cast<int>(v);
+      } else if (name == "nid_samples") {
+        al.nid_samples = static_cast<int>(v);
+      } else if (name == "ambiguity_nid") {
+        al.ambiguity_nid = v;
+      } else if (name == "nid_edge_weight") {
+        al.nid_edge_weight = v;
+      } else if (name == "nid_fine_edge_weight") {
+        al.nid_fine_edge_weight = v;
+      } else if (name == "edge_trust_lo") {
+        al.edge_trust_inliers[0] = v;
+      } else if (name == "edge_trust_hi") {
+        al.edge_trust_inliers[1] = v;
+      } else {
+        std::cerr << "unknown option " << name << "\n";
+        return 2;
+      }
     } else if (a == "--json" && i + 1 < argc) {
       json_path = argv[++i];
     } else if (a == "--seed" && i + 1 < argc) {
