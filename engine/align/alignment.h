@@ -73,10 +73,11 @@ struct AlignOptions {
   // nid_fine_edge_weight; trust is the edge inlier fraction at the edge
   // result ramped from 0 at edge_trust_inliers[0] to 1 at [1]. Measured on
   // the four OpenCalib scenes from four 5.2 deg starts each (16 runs): mean
-  // refined rotation error 0.25 -> 0.16 deg (multi-start term alone 0.19,
-  // fine term alone 0.24); the fine term also halves the photometric bias
-  // on the synthetic street (last stage 3.3 -> 1.8 cm, 0.04 -> 0.03 deg).
-  double nid_edge_weight = 0.06, nid_fine_edge_weight = 0.24;
+  // refined rotation error 0.25 -> 0.16 deg (0.06/0.24: 0.16, 0.06/0.12:
+  // 0.17, multi-start term alone 0.19, fine term alone 0.24). The fine term
+  // also cuts the photometric bias on the synthetic street from a perfect
+  // start (last stage 0.042 deg / 3.3 cm -> 0.009 deg / 0.7 cm).
+  double nid_edge_weight = 0.04, nid_fine_edge_weight = 0.24;
   double edge_trust_inliers[2] = {0.5, 0.7};
   // At least this fraction of the LiDAR edge points within inlier_gate_px
   // of an image edge at the end.
