@@ -850,7 +850,11 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
       edge_trust = std::clamp((inl - options.edge_trust_inliers[0]) /
                                   (options.edge_trust_inliers[1] - options.edge_trust_inliers[0]),
                               0.0, 1.0);
-      for (const auto& p : edges.local) fast_edges.local.push_back(p.cast<float>());
+      // An even subset: the mean distance is as well estimated from ~2000
+      // points, and the term is evaluated with every NID of the polish.
+      const double stride = std::max(1.0, static_cast<double>(edges.size()) / 2000.0);
+      for (double k = 0; k < edges.size(); k += stride)
+        fast_edges.local.push_back(edges.local[static_cast<size_t>(k)].cast<float>());
       fast_edges.level = &pyramid.level(0);
       fast_edges.clip = static_cast<float>(kScoreClip);
       st.edges = &fast_edges;
