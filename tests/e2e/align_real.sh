@@ -5,14 +5,15 @@
 #
 # The issue's targets are: every real scene refined to <= 0.5 deg, median
 # <= 0.3 deg and <= 3 px; >= 90 % of synthetic images refined to <= 0.3 deg.
-# They are NOT all met yet, so this asserts the figures measured when the
-# edge score started breaking photometric ties in the multi-start, with a
-# margin, to catch regressions:
-#   manual0 refined 0.25 deg / 6.9 px, ours1 kept coarse (rejected: its scan
+# They are NOT all met yet (ours1 is kept coarse, ours2 is 9.6 px off), so
+# this asserts the figures measured once the photometric polish got its
+# edge term, with a margin, to catch regressions:
+#   manual0 refined 0.14 deg / 6.5 px, ours1 kept coarse (rejected: its scan
 #   and image share almost no local contrast), ours2 refined 0.37 deg /
-#   9.6 px, ours3 refined 0.15 deg / 2.4 px (median of the four 0.31 deg);
-#   synthetic 36 of 40 refined to <= 0.3 deg (the 90 % target, met exactly).
-# (Before: manual0 0.23 / 6.9, ours2 0.67 / 14, ours3 0.25 / 2.9, median 0.46.)
+#   9.6 px, ours3 refined 0.10 deg / 1.7 px (median of the four 0.25 deg,
+#   which meets the 0.3 target); synthetic 37 of 40 refined to <= 0.3 deg.
+# (Before: manual0 0.25 / 6.9, ours2 0.37 / 9.6, ours3 0.15 / 2.4, median
+# 0.31; earlier still manual0 0.23 / 6.9, ours2 0.67 / 14, ours3 0.25 / 2.9.)
 # A scene kept coarse is accepted (the guard may refuse); a scene refined to
 # a worse pose than the margin allows is not.
 source "$(dirname "$0")/lib.sh"
@@ -47,13 +48,15 @@ print((v[1] + v[2]) / 2)
 PY
 )
 # Median over the four scenes, a coarse one counting as its 5.24 deg start.
-check "median real rotation error $med <= 0.4 deg (target 0.3)" "$med <= 0.4"
+# Measured 0.254 (mean of manual0 0.140 and ours2 0.367): the target itself,
+# a margin of 0.046 deg.
+check "median real rotation error $med <= 0.3 deg (the target)" "$med <= 0.3"
 
 SYNTH="$OUT/synth"
 "$LIMNER_BIN/limner" synth --out "$SYNTH" --quiet
 "$B" --bundle "$SYNTH" --perturb 5 0.3 --json "$OUT/synth_5deg.json" >"$OUT/synth_5deg.log"
 tail -1 "$OUT/synth_5deg.log"
 good=$(json "$OUT/synth_5deg.json" "j['refined_within_0_3_deg'] / j['images']")
-# Target 0.9, measured 0.9 (0.95 before the high-pass NID); one image of
-# margin below it would fail the target, so the margin here is 4 images.
+# Target 0.9, measured 0.925 (37 of 40; 0.95 before the high-pass NID); the
+# margin here is 5 images.
 check "synthetic 5 deg / 30 cm: fraction refined to <= 0.3 deg $good >= 0.8" "$good >= 0.8"
