@@ -23,8 +23,6 @@ const SyntheticAlignScene& Street() {
   return *s;
 }
 
-double Deg(double rad) { return rad * 180.0 / M_PI; }
-
 double RotErr(const AlignResult& r, const Rigid3d& truth) {
   return RotationDistanceDeg(r.world_from_camera.rotation, truth.rotation);
 }
