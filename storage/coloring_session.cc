@@ -276,8 +276,8 @@ ColoringSession::~ColoringSession() = default;
 uint64_t ColoringSession::points() const { return store_->point_count(); }
 
 template <typename Output>
-ImageResult ColoringSession::RunImageAlone(const BundleImage& image, const Camera& camera,
-                                           size_t index, Output output) const {
+ImageResult ColoringSession::RunImageBounded(const BundleImage& image, const Camera& camera,
+                                             size_t index, Output output) const {
   const StoreSceneSource scenes(*store_, *index_, cache_.get(), origin_);
   const bool huge =
       options_.max_scene_points > 0 &&
@@ -296,12 +296,12 @@ ImageResult ColoringSession::RunImageAlone(const BundleImage& image, const Camer
 
 ImageResult ColoringSession::RunImage(const BundleImage& image, const Camera& camera, size_t index,
                                       CandidateList* candidates) const {
-  return RunImageAlone(image, camera, index, candidates);
+  return RunImageBounded(image, camera, index, candidates);
 }
 
 ImageResult ColoringSession::RunImage(const BundleImage& image, const Camera& camera, size_t index,
                                       const CandidateSink& sink) const {
-  return RunImageAlone<const CandidateSink&>(image, camera, index, sink);
+  return RunImageBounded<const CandidateSink&>(image, camera, index, sink);
 }
 
 ColoringSummary ColoringSession::Finish(std::vector<ImageResult>* images,

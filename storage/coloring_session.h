@@ -148,9 +148,11 @@ class ColoringSession {
   Provenance Lookup(uint32_t source_index) const;
 
  private:
+  // RunImageJob on the store, holding huge_job_mutex_ exclusively when the
+  // image's scene exceeds max_scene_points; freed memory returned after.
   template <typename Output>
-  ImageResult RunImageAlone(const BundleImage& image, const Camera& camera, size_t index,
-                            Output output) const;
+  ImageResult RunImageBounded(const BundleImage& image, const Camera& camera, size_t index,
+                              Output output) const;
 
   ColorizeOptions options_;
   std::unique_ptr<TileStore> store_;
