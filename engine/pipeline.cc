@@ -8,6 +8,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "engine/core/check.h"
+#include "engine/joint_stage.h"
 #include "engine/parallel.h"
 
 namespace limner {
@@ -169,6 +170,8 @@ void ColorizeOptions::Validate() const {
   score.Validate();
   exposure.Validate();
   if (refine) align.Validate();
+  joint.Validate();
+  LIMNER_CHECK(joint_max_images >= 2, "joint_max_images must be >= 2");
 }
 
 PreparedSession PrepareSession(const PointCloud& map, const ColorizeOptions& options) {
@@ -231,6 +234,26 @@ ImageResult RunImageJob(const SceneSource& scenes, const BundleImage& entry, con
       },
       &r.candidates);
   r.time_ms = MsSince(job_start);
+  return r;
+}
+
+ImageResult RecolorImageJob(const SceneSource& scenes, const BundleImage& entry,
+                            const Camera& camera, size_t index, const ColorizeOptions& options,
+                            const ImageResult& result, const CandidateSink& sink) {
+  LIMNER_CHECK(index < 65535, "at most 65534 images per session");
+  const auto job_start = std::chrono::steady_clock::now();
+  ImageResult r = result;
+  const cv::Mat pixels = LoadImageChecked(entry.path, &camera);
+  const ImageView view{pixels.data, pixels.cols, pixels.rows, pixels.step};
+  r.scene_points = ColorizeFromSource(
+      scenes, camera, r.world_from_camera, view, static_cast<uint16_t>(index),
+      static_cast<float>(r.reprojection_error_px), options,
+      [&](CandidateList* run) {
+        sink(run);
+        run->clear();
+      },
+      &r.candidates);
+  r.time_ms += MsSince(job_start);
   return r;
 }
 
@@ -313,6 +336,40 @@ ColorizeResult ColorizeBundle(const Bundle& bundle, const PointCloud& map,
       },
       1);
   result.images_ms = MsSince(t0);
+
+  {
+    const auto joint_t0 = std::chrono::steady_clock::now();
+    const JointStageResult joint = RunJointStage(
+        bundle.images, bundle.cameras,
+        [&](size_t i, const std::function<void(const CandidateList&)>& consume) {
+          consume(result.candidates[i]);
+        },
+        options, &result.images);
+    if (joint.ran)
+      say("colorize: joint photometric step: " + std::to_string(joint.points) + " shared points, " +
+          std::to_string(joint.moved.size()) + " images moved");
+    const InMemorySceneSource scenes(session.geometry,
+                                     map.intensity.empty() ? nullptr : &map.intensity);
+    ParallelFor(
+        joint.moved.size(), options.threads,
+        [&](size_t begin, size_t end) {
+          for (size_t k = begin; k < end; ++k) {
+            const size_t i = joint.moved[k];
+            const BundleImage& entry = bundle.images[i];
+            CandidateList& list = result.candidates[i];
+            list.clear();
+            size_t runs = 0;
+            result.images[i] = RecolorImageJob(scenes, entry, bundle.cameras.at(entry.camera), i,
+                                               options, result.images[i], [&](CandidateList* run) {
+                                                 list.insert(list.end(), run->begin(), run->end());
+                                                 ++runs;
+                                               });
+            SortCandidateRuns(runs, &list);
+          }
+        },
+        1);
+    result.joint_ms = MsSince(joint_t0);
+  }
 
   FinishSession(map.size(), options, &result);
   say("colorize: " + std::to_string(result.merged.colored) + " of " + std::to_string(map.size()) +

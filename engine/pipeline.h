@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "engine/align/alignment.h"
+#include "engine/align/joint_photometric.h"
 #include "engine/candidate.h"
 #include "engine/core/bundle.h"
 #include "engine/core/point_cloud.h"
@@ -39,6 +40,11 @@ struct ColorizeOptions {
   // it (the default synthetic bundle) are unaffected.
   size_t max_scene_points = 2'000'000;
   AlignOptions align;
+  // The joint photometric step across overlapping images after the image
+  // jobs (joint_stage.h); runs when refine is on. Every image's gray is held
+  // during its solve, so sessions of more images skip it.
+  JointPhotometricOptions joint;
+  int joint_max_images = 600;
   int threads = 0;  // 0 = all cores
   bool progress = false;
   SceneOptions scene;
@@ -56,6 +62,8 @@ struct ImageResult {
   std::string message;            // why refinement was rejected or the job failed
   bool refine_attempted = false;
   AlignResult alignment;  // meaningful when refine_attempted
+  bool joint_attempted = false;
+  JointImageOutcome joint;  // meaningful when joint_attempted
   Rigid3d world_from_camera;
   Rigid3d world_from_camera_coarse;
   double reprojection_error_px = 0;
@@ -74,6 +82,7 @@ struct ColorizeResult {
   MergeMode merge = MergeMode::kReliability;
   size_t points = 0;
   double normals_ms = 0, images_ms = 0, merge_ms = 0;
+  double joint_ms = 0;  // the joint photometric stage, recoloring included
 };
 
 using ProgressFn = std::function<void(const std::string&)>;
@@ -117,6 +126,13 @@ ImageResult RunImageJob(const SceneSource& scenes, const BundleImage& image, con
 // result's `candidates` counts them all.
 ImageResult RunImageJob(const SceneSource& scenes, const BundleImage& image, const Camera& camera,
                         size_t index, const ColorizeOptions& options, const CandidateSink& sink);
+
+// Colors image `index` again at result.world_from_camera with its
+// reprojection error (after the joint stage moved it): no refinement. Returns
+// `result` with the new scene and candidate counts, its time added.
+ImageResult RecolorImageJob(const SceneSource& scenes, const BundleImage& image,
+                            const Camera& camera, size_t index, const ColorizeOptions& options,
+                            const ImageResult& result, const CandidateSink& sink);
 
 // The order RunImageJob's CandidateList overload returns: the runs a sink
 // received, concatenated, stable-sorted by point when there are several.

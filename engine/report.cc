@@ -38,6 +38,21 @@ nlohmann::json AlignmentJson(const AlignResult& a) {
             {"nid", a.time_nid_ms}}}};
 }
 
+// What the joint photometric step saw and decided for one image.
+nlohmann::json JointJson(const JointImageOutcome& o) {
+  return {{"joined", o.joined},
+          {"accepted", o.accepted},
+          {"reason", o.reason},
+          {"shared_points", o.shared_points},
+          {"neighbours", o.neighbours},
+          {"residual_before", o.residual_before},
+          {"residual_after", o.residual_after},
+          {"correlation", o.correlation},
+          {"moved_deg", o.moved_deg},
+          {"moved_m", o.moved_m},
+          {"moved_px", o.moved_px}};
+}
+
 nlohmann::json ExactPose(const Rigid3d& pose) {
   const Eigen::Quaterniond& q = pose.rotation;
   const Eigen::Vector3d& t = pose.translation;
@@ -77,6 +92,11 @@ std::string ImageResultToJson(const ImageResult& r) {
   aj["nid_samples"] = a.nid_samples;
   aj["nid_evaluations"] = a.nid_evaluations;
   j["alignment"] = std::move(aj);
+  if (r.joint_attempted) {
+    nlohmann::json jj = JointJson(r.joint);
+    jj["world_from_camera"] = ExactPose(r.joint.world_from_camera);
+    j["joint"] = std::move(jj);
+  }
   return j.dump();
 }
 
@@ -120,6 +140,24 @@ ImageResult ImageResultFromJson(const std::string& text, const std::string& sour
     a.time_search_ms = times.at("search").get<double>();
     a.time_refine_ms = times.at("refine").get<double>();
     a.time_nid_ms = times.at("nid").get<double>();
+    // Absent in results from before the joint stage.
+    if (j.contains("joint")) {
+      const nlohmann::json& jj = j.at("joint");
+      JointImageOutcome& o = r.joint;
+      r.joint_attempted = true;
+      o.joined = jj.at("joined").get<bool>();
+      o.accepted = jj.at("accepted").get<bool>();
+      o.reason = jj.at("reason").get<std::string>();
+      o.shared_points = jj.at("shared_points").get<int>();
+      o.neighbours = jj.at("neighbours").get<int>();
+      o.residual_before = jj.at("residual_before").get<double>();
+      o.residual_after = jj.at("residual_after").get<double>();
+      o.correlation = jj.at("correlation").get<double>();
+      o.moved_deg = jj.at("moved_deg").get<double>();
+      o.moved_m = jj.at("moved_m").get<double>();
+      o.moved_px = jj.at("moved_px").get<double>();
+      o.world_from_camera = PoseFromExact(jj.at("world_from_camera"));
+    }
   } catch (const nlohmann::json::exception& e) {
     LIMNER_THROW(source << ": bad image result: " << e.what());
   }
@@ -142,19 +180,22 @@ std::string ReportToJson(const ColorizeResult& result) {
                         {"time_ms", r.time_ms}};
     if (!r.message.empty()) j["message"] = r.message;
     if (r.refine_attempted) j["alignment"] = AlignmentJson(r.alignment);
+    if (r.joint_attempted) j["joint"] = JointJson(r.joint);
     images.push_back(std::move(j));
   }
-  nlohmann::json report = {
-      {"images", std::move(images)},
-      {"points", result.points},
-      {"colored", result.merged.colored},
-      {"merge", MergeModeName(result.merge)},
-      {"score_normalizers",
-       {{"incidence95_deg", result.normalizers.incidence95_deg},
-        {"range95_m", result.normalizers.range95_m},
-        {"reprojection95_px", result.normalizers.reprojection95_px}}},
-      {"timings_ms",
-       {{"normals", result.normals_ms}, {"images", result.images_ms}, {"merge", result.merge_ms}}}};
+  nlohmann::json report = {{"images", std::move(images)},
+                           {"points", result.points},
+                           {"colored", result.merged.colored},
+                           {"merge", MergeModeName(result.merge)},
+                           {"score_normalizers",
+                            {{"incidence95_deg", result.normalizers.incidence95_deg},
+                             {"range95_m", result.normalizers.range95_m},
+                             {"reprojection95_px", result.normalizers.reprojection95_px}}},
+                           {"timings_ms",
+                            {{"normals", result.normals_ms},
+                             {"images", result.images_ms},
+                             {"joint", result.joint_ms},
+                             {"merge", result.merge_ms}}}};
   return report.dump(2) + "\n";
 }
 

@@ -275,33 +275,45 @@ ColoringSession::~ColoringSession() = default;
 
 uint64_t ColoringSession::points() const { return store_->point_count(); }
 
-template <typename Output>
-ImageResult ColoringSession::RunImageBounded(const BundleImage& image, const Camera& camera,
-                                             size_t index, Output output) const {
+template <typename Job>
+ImageResult ColoringSession::RunBounded(const Camera& camera, const Rigid3d& world_from_camera,
+                                        const Job& job) const {
   const StoreSceneSource scenes(*store_, *index_, cache_.get(), origin_);
   const bool huge =
       options_.max_scene_points > 0 &&
-      scenes.EstimatePoints(camera, image.world_from_camera_coarse,
-                            AlignmentSceneOptions(options_)) > options_.max_scene_points;
+      scenes.EstimatePoints(camera, world_from_camera, AlignmentSceneOptions(options_)) >
+          options_.max_scene_points;
   std::unique_lock<std::shared_mutex> alone(huge_job_mutex_, std::defer_lock);
   std::shared_lock<std::shared_mutex> shared(huge_job_mutex_, std::defer_lock);
   if (huge)
     alone.lock();
   else
     shared.lock();
-  ImageResult r = RunImageJob(scenes, image, camera, index, options_, output);
+  ImageResult r = job(scenes);
   ReleaseFreedMemory();
   return r;
 }
 
 ImageResult ColoringSession::RunImage(const BundleImage& image, const Camera& camera, size_t index,
                                       CandidateList* candidates) const {
-  return RunImageBounded(image, camera, index, candidates);
+  return RunBounded(camera, image.world_from_camera_coarse, [&](const SceneSource& scenes) {
+    return RunImageJob(scenes, image, camera, index, options_, candidates);
+  });
 }
 
 ImageResult ColoringSession::RunImage(const BundleImage& image, const Camera& camera, size_t index,
                                       const CandidateSink& sink) const {
-  return RunImageBounded<const CandidateSink&>(image, camera, index, sink);
+  return RunBounded(camera, image.world_from_camera_coarse, [&](const SceneSource& scenes) {
+    return RunImageJob(scenes, image, camera, index, options_, sink);
+  });
+}
+
+ImageResult ColoringSession::RecolorImage(const BundleImage& image, const Camera& camera,
+                                          size_t index, const ImageResult& result,
+                                          const CandidateSink& sink) const {
+  return RunBounded(camera, result.world_from_camera, [&](const SceneSource& scenes) {
+    return RecolorImageJob(scenes, image, camera, index, options_, result, sink);
+  });
 }
 
 ColoringSummary ColoringSession::Finish(std::vector<ImageResult>* images,
@@ -499,6 +511,7 @@ ColorizeResult ToReportResult(const std::vector<ImageResult>& images,
   r.normals_ms = summary.normals_ms;
   r.images_ms = summary.images_ms;
   r.merge_ms = summary.merge_ms;
+  r.joint_ms = summary.joint_ms;
   return r;
 }
 

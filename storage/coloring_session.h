@@ -85,6 +85,7 @@ struct ColoringSummary {
   double normals_ms = 0;  // copied from ColoringSession::normals_ms()
   double images_ms = 0;   // sum of the images' time_ms
   double merge_ms = 0;    // Finish's wall time
+  double joint_ms = 0;    // the joint stage's, set by the caller that ran it
 };
 
 // Streams image i's unscored candidates, in the order RunImage returned
@@ -130,6 +131,11 @@ class ColoringSession {
   ImageResult RunImage(const BundleImage& image, const Camera& camera, size_t index,
                        const CandidateSink& sink) const;
 
+  // The job again at result.world_from_camera, coloring only (the joint
+  // stage moved the image; engine RecolorImageJob).
+  ImageResult RecolorImage(const BundleImage& image, const Camera& camera, size_t index,
+                           const ImageResult& result, const CandidateSink& sink) const;
+
   // After every image's job (failed ones: FailedImageResult, no candidates;
   // load is not called for images with candidates == 0). Replaces whatever
   // candidates and merged colors the store held: normalizers over all
@@ -148,11 +154,12 @@ class ColoringSession {
   Provenance Lookup(uint32_t source_index) const;
 
  private:
-  // RunImageJob on the store, holding huge_job_mutex_ exclusively when the
-  // image's scene exceeds max_scene_points; freed memory returned after.
-  template <typename Output>
-  ImageResult RunImageBounded(const BundleImage& image, const Camera& camera, size_t index,
-                              Output output) const;
+  // job(scenes) on the store's scenes, holding huge_job_mutex_ exclusively
+  // when the image's scene at world_from_camera exceeds max_scene_points;
+  // freed memory returned after.
+  template <typename Job>
+  ImageResult RunBounded(const Camera& camera, const Rigid3d& world_from_camera,
+                         const Job& job) const;
 
   ColorizeOptions options_;
   std::unique_ptr<TileStore> store_;

@@ -28,6 +28,7 @@
 #include "storage/candidate_spill.h"
 #include "storage/coloring_session.h"
 #include "storage/errors.h"
+#include "storage/joint_stage_store.h"
 #include "storage/store_nearest.h"
 #include "storage/tile_cache.h"
 #include "storage/tile_server.h"
@@ -732,7 +733,14 @@ void SessionStore::RunMergeJob(const JobRow& job) {
     else
       ReadCandidateSpill(spill(i), &images[i], nullptr);
   }
-  const ColoringSummary summary = coloring.Finish(&images, SpillFileLoader(spill));
+  const std::map<std::string, Camera> cameras = LoadCameras(SessionDir(job.session) + "/cameras");
+  const StoreJointStage joint = RunJointStageOnStore(
+      coloring, m.images, cameras, spill,
+      [&](size_t i) { return run_dir + "/joint-" + std::to_string(i) + ".cand"; }, options_.threads,
+      &images);
+  queue_->SetProgress(job.id, 0.4);
+  ColoringSummary summary = coloring.Finish(&images, SpillFileLoader(joint.spill_for_finish));
+  summary.joint_ms = joint.ms;
   queue_->SetProgress(job.id, 0.6);
   coloring.WriteColoredPly(run_dir + "/colored.ply");
   queue_->SetProgress(job.id, 0.9);

@@ -30,6 +30,7 @@
 #include "server/cli/commands.h"
 #include "storage/candidate_spill.h"
 #include "storage/coloring_session.h"
+#include "storage/joint_stage_store.h"
 
 namespace limner::cli {
 namespace {
@@ -43,6 +44,8 @@ struct ColorizeArgs {
   std::string data_dir;
   size_t cache_mb = 512;
   bool no_refine = false;
+  bool no_joint = false;
+  bool joint_all = false;
   bool no_exposure = false;
   bool quiet = false;
   bool in_memory = false;
@@ -136,6 +139,8 @@ void RunColorize(const ColorizeArgs& args) {
   ColorizeOptions options = args.options;
   options.merge = ParseMergeMode(args.merge);
   options.refine = !args.no_refine;
+  options.joint.enabled = !args.no_joint;
+  options.joint.move_refined = args.joint_all;
   options.exposure.enabled = !args.no_exposure;
   options.progress = !args.quiet;
   options.Validate();
@@ -220,8 +225,23 @@ void RunColorize(const ColorizeArgs& args) {
       " image jobs computed, " + std::to_string(num_resumed) + " resumed (" +
       std::to_string(static_cast<int>(images_ms / 1000)) + " s)");
 
-  storage::ColoringSummary summary = session.Finish(&images, storage::SpillFileLoader(spill));
+  // Resumable too: the image jobs' spills are its input and stay as they are.
+  const storage::StoreJointStage joint = storage::RunJointStageOnStore(
+      session, bundle.images, bundle.cameras, spill,
+      [&](size_t i) { return run_dir + "/joint-" + std::to_string(i) + ".cand"; }, options.threads,
+      &images);
+  if (joint.stage.ran)
+    say("colorize: joint photometric step: " + std::to_string(joint.stage.points) +
+        " shared points, " + std::to_string(joint.stage.moved.size()) + " images moved (" +
+        std::to_string(joint.recolored) + " recolored, " + std::to_string(joint.reused) +
+        " resumed) in " + std::to_string(static_cast<int>(joint.ms / 1000)) + " s");
+  else
+    say("colorize: joint photometric step skipped: " + joint.stage.skipped);
+
+  storage::ColoringSummary summary =
+      session.Finish(&images, storage::SpillFileLoader(joint.spill_for_finish));
   summary.images_ms = images_ms;
+  summary.joint_ms = joint.ms;
   say("colorize: finished (normalizers, scores, exposure, candidate blocks, merge) in " +
       std::to_string(static_cast<int>(summary.merge_ms / 1000)) + " s");
   say("colorize: " + std::to_string(summary.colored) + " of " + std::to_string(summary.points) +
@@ -245,6 +265,11 @@ void AddColorizeCommand(CLI::App& app) {
   cmd->add_option("--merge", args->merge, "reliability (default), first or mean")
       ->check(CLI::IsMember({"reliability", "first", "mean"}));
   cmd->add_flag("--no-refine", args->no_refine, "keep the coarse poses");
+  cmd->add_flag("--no-joint", args->no_joint,
+                "skip the joint photometric step across overlapping images");
+  cmd->add_flag("--joint-all", args->joint_all,
+                "in the joint step, move the images refined on their own too (default: only "
+                "the images kept coarse move, against the others' colors)");
   cmd->add_option("--threads", args->options.threads, "worker threads (default: all cores)")
       ->check(CLI::NonNegativeNumber);
   cmd->add_option("--data", args->data_dir,

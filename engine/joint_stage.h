@@ -1,0 +1,45 @@
+// The session-level joint photometric stage, between the image jobs and the
+// merge (align/joint_photometric.h solves it):
+//   image jobs (align + color, each alone)
+//     -> RunJointStage: samples of the shared points from the jobs'
+//        candidates, every image's gray, one joint solve, updated results
+//     -> RecolorImageJob for each image the stage moved
+//     -> FinishSession / ColoringSession::Finish.
+// The in-memory path and the tile store run it alike; only where the
+// candidates come from and where the recolored ones go differ.
+#pragma once
+
+#include <functional>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "engine/align/joint_photometric.h"
+#include "engine/core/bundle.h"
+#include "engine/pipeline.h"
+
+namespace limner {
+
+// Streams image i's candidates (any chunking) to `consume`.
+using CandidateStream =
+    std::function<void(size_t image, const std::function<void(const CandidateList&)>& consume)>;
+
+struct JointStageResult {
+  bool ran = false;
+  std::string skipped;        // why it did not run (when !ran)
+  std::vector<size_t> moved;  // images whose pose changed: recolor them
+  size_t points = 0, observations = 0;
+  double time_ms = 0;
+};
+
+// Runs the step over results (the image jobs' outcomes, one per entry):
+// every image with candidates takes part. Updates each taking part's
+// result->joint, and for a moved image its pose, status (a coarse image the
+// step aligned becomes "refined") and reprojection error. The moved images'
+// candidates are stale afterwards: recolor them with RecolorImageJob.
+JointStageResult RunJointStage(const std::vector<BundleImage>& entries,
+                               const std::map<std::string, Camera>& cameras,
+                               const CandidateStream& candidates, const ColorizeOptions& options,
+                               std::vector<ImageResult>* results);
+
+}  // namespace limner

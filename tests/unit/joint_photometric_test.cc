@@ -1,0 +1,212 @@
+// The joint photometric stage on a small synthetic bundle: images whose own
+// alignment was rejected (kept coarse, several degrees off) are aligned by the
+// colors of the refined images they overlap; an image of something else is
+// refused; the refined images hold.
+#include <gtest/gtest.h>
+
+#include <cstring>
+#include <map>
+#include <set>
+
+#include "engine/core/bundle.h"
+#include "engine/core/check.h"
+#include "engine/core/point_reader.h"
+#include "engine/core/pose_io.h"
+#include "engine/joint_stage.h"
+#include "engine/pipeline.h"
+#include "engine/report.h"
+#include "engine/synth/synth.h"
+#include "tests/unit/temp_dir.h"
+
+namespace limner {
+namespace {
+
+using limner::testing::TempDir;
+
+class JointStage : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    dir_ = new TempDir();
+    synth::SynthOptions so;
+    so.points = 400'000;
+    so.images = 12;
+    so.path_length_m = 30;
+    so.width = 640;
+    so.height = 512;
+    so.progress = false;
+    synth::WriteSynthBundle(dir_->path() + "/bundle", so);
+  }
+  static void TearDownTestSuite() {
+    delete dir_;
+    dir_ = nullptr;
+  }
+  static TempDir* dir_;
+};
+TempDir* JointStage::dir_ = nullptr;
+
+// The state the image jobs leave behind: every image colored at its pose,
+// the `lone` ones kept coarse at the reference moved by `rotvec` / `shift`,
+// the others refined at the reference.
+struct FirstPass {
+  Bundle bundle;
+  PointCloud map;
+  std::map<std::string, Rigid3d> reference;
+  std::vector<ImageResult> results;
+  std::vector<CandidateList> candidates;
+};
+
+void RunFirstPass(const std::string& dir, const std::set<size_t>& lone,
+                  const Eigen::Vector3d& rotvec, const Eigen::Vector3d& shift,
+                  const ColorizeOptions& options, FirstPass* pass) {
+  pass->bundle = LoadBundle(dir);
+  pass->map = ReadMap(pass->bundle.map_path);
+  for (const NamedPose& p : ReadImagePoses(dir + "/ground_truth/reference_poses.txt"))
+    pass->reference[p.name] = p.pose;
+  const PreparedSession session = PrepareSession(pass->map, options);
+  const InMemorySceneSource scenes(session.geometry, &pass->map.intensity);
+  const size_t n = pass->bundle.images.size();
+  pass->results.resize(n);
+  pass->candidates.resize(n);
+  for (size_t i = 0; i < n; ++i) {
+    const BundleImage& entry = pass->bundle.images[i];
+    ImageResult r;
+    r.name = entry.name;
+    r.camera = entry.camera;
+    r.world_from_camera_coarse = entry.world_from_camera_coarse;
+    const Rigid3d& gt = pass->reference.at(entry.name);
+    if (lone.count(i)) {
+      r.world_from_camera = PerturbCameraPose(gt, rotvec, shift);
+      r.status = "coarse";
+      r.message = "too few edges";
+      r.reprojection_error_px = options.rejected_reprojection_px;
+    } else {
+      r.world_from_camera = gt;
+      r.status = "refined";
+      r.reprojection_error_px = 1.0;
+    }
+    CandidateList& list = pass->candidates[i];
+    pass->results[i] = RecolorImageJob(
+        scenes, entry, pass->bundle.cameras.at(entry.camera), i, options, r,
+        [&](CandidateList* run) { list.insert(list.end(), run->begin(), run->end()); });
+  }
+}
+
+JointStageResult RunStage(FirstPass* pass, const ColorizeOptions& options) {
+  return RunJointStage(
+      pass->bundle.images, pass->bundle.cameras,
+      [&](size_t i, const std::function<void(const CandidateList&)>& consume) {
+        consume(pass->candidates[i]);
+      },
+      options, &pass->results);
+}
+
+double RotationErrorDeg(const FirstPass& pass, size_t i) {
+  return RotationDistanceDeg(pass.results[i].world_from_camera.rotation,
+                             pass.reference.at(pass.bundle.images[i].name).rotation);
+}
+
+bool SamePose(const Rigid3d& a, const Rigid3d& b) {
+  return std::memcmp(a.rotation.coeffs().data(), b.rotation.coeffs().data(), 32) == 0 &&
+         std::memcmp(a.translation.data(), b.translation.data(), 24) == 0;
+}
+
+TEST_F(JointStage, AlignsImagesKeptCoarseToTheirRefinedNeighbours) {
+  ColorizeOptions options;
+  options.threads = 2;
+  FirstPass pass;
+  const std::set<size_t> lone = {3, 7};
+  // 4 degrees and 15 cm: past where the images' colors overlap at all.
+  RunFirstPass(dir_->path() + "/bundle", lone, Eigen::Vector3d(0.6, -0.64, 0.48) * (4 * M_PI / 180),
+               Eigen::Vector3d(0.1, 0.05, -0.1), options, &pass);
+  const std::vector<ImageResult> before = pass.results;
+  for (size_t i : lone) ASSERT_GT(RotationErrorDeg(pass, i), 3.9);
+
+  const JointStageResult stage = RunStage(&pass, options);
+  ASSERT_TRUE(stage.ran) << stage.skipped;
+  EXPECT_EQ(std::set<size_t>(stage.moved.begin(), stage.moved.end()), lone);
+  for (size_t i = 0; i < pass.results.size(); ++i) {
+    const ImageResult& r = pass.results[i];
+    ASSERT_TRUE(r.joint_attempted) << i;
+    if (lone.count(i)) {
+      const double rot = RotationErrorDeg(pass, i);
+      const double trans = (r.world_from_camera.translation -
+                            pass.reference.at(pass.bundle.images[i].name).translation)
+                               .norm();
+      std::printf(
+          "joint: image %zu from 4.0 deg to %.3f deg, %.3f m (moved %.2f deg %.3f m); residual "
+          "%.2f -> %.2f, correlation %.3f\n",
+          i, rot, trans, r.joint.moved_deg, r.joint.moved_m, r.joint.residual_before,
+          r.joint.residual_after, r.joint.correlation);
+      EXPECT_TRUE(r.joint.accepted) << i << ": " << r.joint.reason;
+      EXPECT_EQ(r.status, "refined");
+      EXPECT_NE(r.message.find("joint photometric"), std::string::npos) << r.message;
+      // Measured 0.01-0.04 deg and <= 1 cm (synthetic street, 5 deg starts).
+      EXPECT_LT(rot, 0.15) << i;
+      EXPECT_LT(trans, 0.03) << i;
+      EXPECT_LT(r.joint.residual_after, 0.8 * r.joint.residual_before) << i;
+      EXPECT_GT(r.joint.correlation, 0.8) << i;
+      EXPECT_GT(r.joint.neighbours, 0);
+      // Reliable as the images it was aligned to, not as a rejected one.
+      EXPECT_LT(r.reprojection_error_px, options.rejected_reprojection_px);
+    } else {
+      EXPECT_FALSE(r.joint.accepted) << i;
+      EXPECT_TRUE(SamePose(r.world_from_camera, before[i].world_from_camera)) << i;
+      EXPECT_EQ(r.status, "refined");
+    }
+  }
+  // The outcome survives a job result's JSON round trip (the spill files).
+  const ImageResult back = ImageResultFromJson(ImageResultToJson(pass.results[3]), "test");
+  ASSERT_TRUE(back.joint_attempted);
+  EXPECT_EQ(back.joint.accepted, pass.results[3].joint.accepted);
+  EXPECT_EQ(back.joint.residual_after, pass.results[3].joint.residual_after);
+  EXPECT_TRUE(SamePose(back.joint.world_from_camera, pass.results[3].joint.world_from_camera));
+}
+
+TEST_F(JointStage, RefusesAnImageOfSomethingElse) {
+  ColorizeOptions options;
+  options.threads = 2;
+  FirstPass pass;
+  RunFirstPass(dir_->path() + "/bundle", {5}, Eigen::Vector3d(0, 0.02, 0), Eigen::Vector3d::Zero(),
+               options, &pass);
+  // Image 5's file shows another stretch of the street than its pose says.
+  pass.bundle.images[5].path = pass.bundle.images[11].path;
+  const Rigid3d start = pass.results[5].world_from_camera;
+  const JointStageResult stage = RunStage(&pass, options);
+  ASSERT_TRUE(stage.ran) << stage.skipped;
+  EXPECT_TRUE(stage.moved.empty());
+  const ImageResult& r = pass.results[5];
+  std::printf("joint: an image of something else: %s (correlation %.3f)\n", r.joint.reason.c_str(),
+              r.joint.correlation);
+  EXPECT_FALSE(r.joint.accepted);
+  EXPECT_FALSE(r.joint.reason.empty());
+  EXPECT_EQ(r.status, "coarse");
+  EXPECT_TRUE(SamePose(r.world_from_camera, start));
+}
+
+TEST_F(JointStage, SkipsWhenEveryImageWasRefined) {
+  ColorizeOptions options;
+  FirstPass pass;
+  RunFirstPass(dir_->path() + "/bundle", {}, Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero(),
+               options, &pass);
+  const JointStageResult stage = RunStage(&pass, options);
+  EXPECT_FALSE(stage.ran);
+  EXPECT_NE(stage.skipped.find("every image"), std::string::npos) << stage.skipped;
+  for (const ImageResult& r : pass.results) EXPECT_FALSE(r.joint_attempted);
+}
+
+TEST(JointPhotometricOptions, ValidateNamesTheBadOption) {
+  JointPhotometricOptions o;
+  o.levels = 9;
+  try {
+    o.Validate();
+    FAIL() << "levels 9 accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("levels"), std::string::npos) << e.what();
+  }
+  o = JointPhotometricOptions();
+  o.max_residual_ratio = 0;
+  EXPECT_THROW(o.Validate(), Error);
+}
+
+}  // namespace
+}  // namespace limner
