@@ -3,6 +3,7 @@
 #include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
+#include <map>
 
 #include "engine/core/check.h"
 #include "engine/scoring.h"
@@ -142,7 +143,29 @@ std::vector<float> ExposurePairs::Solve() const {
     for (size_t j = 0; j < num_images; ++j)
       if (estimated[i] && estimated[j] && find(i) == find(j)) A(i, j) += 1.0;
   }
-  const Eigen::VectorXd solution = A.ldlt().solve(rhs);
+  Eigen::VectorXd solution = A.ldlt().solve(rhs);
+  // The gauge: the mean log-gain of a component's images within a factor
+  // 1.5 of its median, 0. A constant per component changes no pair's ratio;
+  // the plain mean let a few frames of a failed exposure (a gain of 0.15)
+  // lift every other image of the session by their share of it, and the
+  // plain median is a noisier level than the mean on ordinary sessions.
+  {
+    std::map<size_t, std::vector<double>> logs;
+    for (size_t i = 0; i < num_images; ++i)
+      if (estimated[i] && std::isfinite(solution(i))) logs[find(i)].push_back(solution(i));
+    for (auto& [root, v] : logs) {
+      std::sort(v.begin(), v.end());
+      const double median =
+          v.size() % 2 ? v[v.size() / 2] : 0.5 * (v[v.size() / 2 - 1] + v[v.size() / 2]);
+      double sum = 0;
+      int n = 0;
+      for (double x : v)
+        if (std::abs(x - median) < std::log(1.5)) sum += x, ++n;
+      const double level = sum / n;  // n >= 1: the median's neighbours are within
+      for (size_t i = 0; i < num_images; ++i)
+        if (estimated[i] && find(i) == root) solution(i) -= level;
+    }
+  }
   for (size_t i = 0; i < num_images; ++i)
     if (estimated[i] && std::isfinite(solution(i)))
       gains[i] = std::exp(static_cast<float>(solution(i)));

@@ -1,8 +1,9 @@
 // Exposure compensation: images of one session differ in gain (auto
 // exposure). Shared points give log(color) = log(gain_i) + log(albedo_p);
 // the median log-ratio per image pair, fitted by weighted least squares with
-// the mean log-gain of each connected component fixed at 0, brings every
-// image to a common exposure before merging.
+// the mean log-gain of each connected component (of its images within a
+// factor 1.5 of its median) fixed at 0, brings every image to a common
+// exposure before merging.
 //
 // Memory is bounded: the views are fed one point at a time (ExposurePairs),
 // so the store path can group them per tile, and each image pair keeps at

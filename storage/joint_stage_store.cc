@@ -1,7 +1,7 @@
 #include "storage/joint_stage_store.h"
 
 #include <chrono>
-#include <cstring>
+#include <cmath>
 #include <filesystem>
 #include <memory>
 
@@ -11,10 +11,13 @@
 namespace limner::storage {
 namespace {
 
+// The solve runs on several threads, whose sums land in a different order
+// from run to run: a rerun's pose agrees with the spilled one to ~1e-12,
+// not bit for bit. Within a micro-degree and a micrometre it is the same
+// pose, and the spill (with its pose) is kept.
 bool SamePose(const Rigid3d& a, const Rigid3d& b) {
-  return std::memcmp(a.rotation.coeffs().data(), b.rotation.coeffs().data(), 4 * sizeof(double)) ==
-             0 &&
-         std::memcmp(a.translation.data(), b.translation.data(), 3 * sizeof(double)) == 0;
+  return a.rotation.angularDistance(b.rotation) < 1e-6 * M_PI / 180 &&
+         (a.translation - b.translation).norm() < 1e-6;
 }
 
 }  // namespace

@@ -4,7 +4,7 @@
 // the stage moves is recolored into its own spill (joint_spill_of(i)); the
 // image jobs' spills are never rewritten, so a rerun after a kill solves
 // from the same input. A recolored spill whose recorded pose is the one the
-// solve gives again is kept (the kill came after it was written).
+// solve gives again (within 1e-6 deg and m) is kept, with that pose.
 #pragma once
 
 #include <functional>

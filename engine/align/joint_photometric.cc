@@ -365,11 +365,16 @@ JointResult SolveRound(const std::vector<JointImage>& images,
       if (joined[i]) level_images[i].Build(PyramidLevel(images[i].gray, level), 1 << level);
   };
   // Each point's value: the mean of its observations at the current poses.
-  auto init_values = [&]() {
+  // held_only: from the images holding their pose where a point has any
+  // (a moving image's sample is misplaced before the coarsest solve).
+  auto init_values = [&](bool held_only) {
     for (size_t p = 0; p < tracks.size(); ++p) {
       double sum = 0;
       int n = 0;
+      bool any_held = false;
+      for (const JointObservation& o : tracks[p]) any_held |= !free[o.image];
       for (const JointObservation& o : tracks[p]) {
+        if (held_only && any_held && free[o.image]) continue;
         double f;
         if (!Sample(level_images[o.image], *images[o.image].camera, pose[o.image], local[p], &f))
           continue;
@@ -501,29 +506,57 @@ JointResult SolveRound(const std::vector<JointImage>& images,
     solve(/*poses_fixed=*/true);
     // A gain this far off is a fit gone wrong, not an exposure.
     for (auto& e : exposure)
-      if (!(e[0] > 0.3 && e[0] < 3.0)) e = {1.0, 0.0};
+      if (!(e[0] > 0.05 && e[0] < 20.0)) e = {1.0, 0.0};
   };
   build_level(0);
-  init_values();
+  init_values(/*held_only=*/false);
   fit_exposures();
   const std::vector<double> before = residuals();
   // Coarse to fine, alternating the exposures (poses held) and the poses
   // (exposures held); the point values restart from the observations' mean
   // on each level (blur changes them) and are fitted in both.
   // A moving image's exposure fitted at its start is fitted to misplaced
-  // texture: it starts neutral and is fitted once the coarsest level placed
-  // the image. The coarsest level keeps >= 64 px across (smaller images
-  // have too few pixels for the blurred texture to pin a rotation).
-  for (size_t i = 0; i < n_images; ++i)
-    if (free[i]) exposure[i] = {1.0, 0.0};
+  // texture; it starts from matching the mean and spread of its samples to
+  // those of the values the holding images give its points (statistics a
+  // misplacement of a few degrees hardly changes; an underexposed frame
+  // needs a gain of several), and is fitted once the coarsest level placed
+  // the image.
+  auto match_exposures = [&]() {
+    std::vector<double> sf(n_images, 0), sff(n_images, 0), sv(n_images, 0), svv(n_images, 0),
+        n(n_images, 0);
+    for (size_t p = 0; p < tracks.size(); ++p)
+      for (const JointObservation& o : tracks[p]) {
+        double f;
+        if (!free[o.image] ||
+            !Sample(level_images[o.image], *images[o.image].camera, pose[o.image], local[p], &f))
+          continue;
+        sf[o.image] += f, sff[o.image] += f * f, n[o.image] += 1;
+        sv[o.image] += value[p], svv[o.image] += value[p] * value[p];
+      }
+    for (size_t i = 0; i < n_images; ++i) {
+      if (!free[i] || n[i] < 10) continue;
+      const double mf = sf[i] / n[i], mv = sv[i] / n[i];
+      const double df = std::sqrt(std::max(0.0, sff[i] / n[i] - mf * mf));
+      const double dv = std::sqrt(std::max(0.0, svv[i] / n[i] - mv * mv));
+      const double a = df > 1e-3 ? std::clamp(dv / df, 0.05, 20.0) : 1.0;
+      exposure[i] = {a, mv - a * mf};
+    }
+  };
+  // The coarsest level keeps >= 64 px across (smaller images have too few
+  // pixels for the blurred texture to pin a rotation).
   int coarsest = options.levels - 1;
   for (size_t i = 0; i < n_images; ++i)
     if (joined[i])
       while (coarsest > 0 && (images[i].camera->width >> coarsest) < 64) --coarsest;
   for (int level = coarsest; level >= 0; --level) {
     build_level(level);
-    init_values();
-    if (level != coarsest) fit_exposures();
+    if (level == coarsest) {
+      init_values(/*held_only=*/true);
+      match_exposures();
+    } else {
+      init_values(/*held_only=*/false);
+      fit_exposures();
+    }
     // On the blurred levels a start's translation error is absorbed by
     // rotation (the scene is far against the shift), and a free centre
     // trades against rotation along the depth ambiguity; the centres move

@@ -15,6 +15,7 @@
 #include <memory>
 #include <mutex>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 #include <sstream>
 #include <vector>
 
@@ -145,6 +146,10 @@ void SynthOptions::Validate() const {
   CheckRange("height", height, 64, 8192);
   CheckRange("exposure_spread", exposure_spread, 0.0, 0.9);
   CheckRange("noise_sigma", noise_sigma, 0.0, 100.0);
+  CheckRange("motion_blur_images", motion_blur_images, 0, images);
+  CheckRange("motion_blur_px", motion_blur_px, 1, 200);
+  CheckRange("underexposed_images", underexposed_images, 0, images);
+  CheckRange("underexposed_gain", underexposed_gain, 0.01, 1.0);
   CheckRange("range_noise_m", range_noise_m, 0.0, 1.0);
   CheckRange("threads", threads, 0, 1024);
   CheckRange("densify", densify, 1, 1000);
@@ -241,7 +246,28 @@ SynthSummary WriteSynthBundle(const std::string& out_dir, const SynthOptions& o)
   WriteText(root / "ground_truth" / "reference_poses.txt", FormatImagePoses(reference));
   WriteText(root / "ground_truth" / "exposure.txt", exposure_txt);
 
-  // Images.
+  // Images; the motion-blurred ones spread evenly over the path.
+  std::vector<char> blurred(o.images, 0);
+  {
+    std::string names;
+    for (int k = 0; k < o.motion_blur_images; ++k) {
+      const int i = static_cast<int>((k + 0.5) * o.images / o.motion_blur_images);
+      blurred[i] = 1;
+      names += ImageName(i) + "\n";
+    }
+    if (o.motion_blur_images > 0) WriteText(root / "ground_truth" / "motion_blurred.txt", names);
+  }
+  std::vector<char> dark(o.images, 0);
+  {
+    std::string names;
+    for (int k = 0; k < o.underexposed_images; ++k) {
+      // Offset from the blurred ones' spacing, so the two sets rarely meet.
+      const int i = static_cast<int>((k + 0.25) * o.images / o.underexposed_images);
+      dark[i] = 1;
+      names += ImageName(i) + "\n";
+    }
+    if (o.underexposed_images > 0) WriteText(root / "ground_truth" / "underexposed.txt", names);
+  }
   {
     const PixelRays rays(camera, 4, threads);
     std::atomic<int> done{0};
@@ -251,8 +277,15 @@ SynthSummary WriteSynthBundle(const std::string& out_dir, const SynthOptions& o)
       exposure.noise_sigma = o.noise_sigma;
       exposure.noise_key =
           HashKey(StreamKey(o.seed, Stream::kImageNoise), static_cast<uint64_t>(i));
-      const cv::Mat image =
+      cv::Mat image =
           RenderImage(scene, camera, rays, reference_poses[i], exposure, render_threads);
+      if (dark[i]) image.convertTo(image, -1, o.underexposed_gain, 0);
+      if (blurred[i]) {
+        // A shaken frame: the exposure smeared along the image rows (after
+        // the noise, which it smooths too: the edges are what it is about).
+        const cv::Mat kernel = cv::Mat::ones(1, o.motion_blur_px, CV_32F) / o.motion_blur_px;
+        cv::filter2D(image, image, -1, kernel);
+      }
       std::vector<uchar> png;
       LIMNER_CHECK(cv::imencode(".png", image, png), "synth: PNG encoding failed");
       WriteText(root / "images" / ImageName(i),

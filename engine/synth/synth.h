@@ -19,7 +19,19 @@ struct SynthOptions {
   int height = 1024;
   double exposure_spread = 0.10;  // per-image gain in [1-s, 1+s]
   double noise_sigma = 2.0;       // image noise, 0-255 units
-  double range_noise_m = 0.01;    // LiDAR range noise (1 sigma)
+  // This many images (spread evenly) are smeared along their rows by
+  // motion_blur_px, as a shaken frame: few edges survive, so their own
+  // alignment is rejected and only their neighbours can place them. Their
+  // names go to ground_truth/motion_blurred.txt.
+  int motion_blur_images = 0;
+  int motion_blur_px = 24;
+  // This many images (spread evenly) come out underexposed, their values
+  // scaled by underexposed_gain after the noise (an exposure that lagged a
+  // swing away from the sky): the contrast left is under the edge detector's
+  // thresholds. Names in ground_truth/underexposed.txt.
+  int underexposed_images = 0;
+  double underexposed_gain = 0.15;
+  double range_noise_m = 0.01;  // LiDAR range noise (1 sigma)
   // Samples per LiDAR return (lidar_sim.h): > 1 makes big maps fast (the
   // ray casting, not the points, costs the time). Jittered samples share
   // their return's visible-image count in colors.ply.

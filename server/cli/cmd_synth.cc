@@ -27,6 +27,13 @@ void AddSynthCommand(CLI::App& app) {
   cmd->add_option("--height", o->height, "image height");
   cmd->add_option("--exposure-spread", o->exposure_spread, "per-image gain spread (0.1 = +-10%)");
   cmd->add_option("--noise", o->noise_sigma, "image noise sigma (0-255 units)");
+  cmd->add_option("--motion-blur-images", o->motion_blur_images,
+                  "images smeared by motion blur (spread evenly; few edges survive)");
+  cmd->add_option("--motion-blur-px", o->motion_blur_px, "length of that blur in pixels");
+  cmd->add_option("--underexposed-images", o->underexposed_images,
+                  "images left underexposed (spread evenly; little contrast survives)");
+  cmd->add_option("--underexposed-gain", o->underexposed_gain,
+                  "the gain of those images (default 0.15)");
   cmd->add_option("--range-noise", o->range_noise_m, "LiDAR range noise sigma in metres");
   cmd->add_option("--densify", o->densify,
                   "samples per LiDAR return, jittered over the beam footprint (fast big maps)");

@@ -149,5 +149,28 @@ TEST(Exposure, RecoversRelativeGains) {
   for (float g : EstimateExposureGains(points, lists, off)) EXPECT_EQ(g, 1.0f);
 }
 
+TEST(Exposure, AFailedExposureDoesNotShiftTheOthers) {
+  // Image 5 came out at 0.3 of the others' gain (a dark frame): the others
+  // keep ~1 (the gauge is the mean of the images near the median; with the
+  // plain mean they would all read 1.22), and the dark one reads ~0.3.
+  const std::vector<float> truth = {1.0f, 1.02f, 0.98f, 1.0f, 1.01f, 0.3f};
+  std::mt19937 rng(5);
+  std::uniform_int_distribution<int> albedo(60, 200);
+  std::normal_distribution<float> noise(0, 1.0f);
+  std::vector<CandidateList> lists(truth.size());
+  const uint32_t points = 5000;
+  for (uint32_t p = 0; p < points; ++p) {
+    const int a = albedo(rng);
+    for (size_t i = 0; i < truth.size(); ++i) {
+      if ((p + i) % 3 == 0) continue;
+      const float v = std::clamp(a * truth[i] + noise(rng), 0.0f, 255.0f);
+      lists[i].push_back(Make(p, i, static_cast<uint8_t>(std::lround(v)), 10, 5, 1));
+    }
+  }
+  const std::vector<float> gains = EstimateExposureGains(points, lists, ExposureOptions{});
+  for (size_t i = 0; i + 1 < truth.size(); ++i) EXPECT_NEAR(gains[i], truth[i], 0.02) << i;
+  EXPECT_NEAR(gains[5], 0.3, 0.02);
+}
+
 }  // namespace
 }  // namespace limner

@@ -1,0 +1,91 @@
+#!/usr/bin/env bash
+# The joint photometric step through `limner colorize` (tile store, spills,
+# recoloring, resume): the default synthetic bundle with 4 underexposed
+# frames (gain 0.15: an exposure that lagged a swing away from the sky).
+# Too little contrast is left for their own alignment, which finds too few
+# edges and keeps them coarse; the joint step aligns them to the colors of
+# the refined frames they overlap (an affine exposure per image is part of
+# its model). Asserts, against --no-joint on the same store:
+#   - without the step the dark frames stay coarse, with it each one is
+#     refined to <= 0.2 deg / 3 cm (measured 0.011-0.051 deg, <= 1 cm);
+#   - no other frame's pose changes (they hold);
+#   - the color error is lower with the step;
+#   - a rerun on the same --data resumes the step's recolored spills and
+#     writes the same colored.ply byte for byte.
+source "$(dirname "$0")/lib.sh"
+OUT="$LIMNER_TEST_OUT/joint_synth"
+rm -rf "$OUT" && mkdir -p "$OUT"
+L="$LIMNER_BIN/limner"
+
+"$L" synth --out "$OUT/bundle" --underexposed-images 4 --quiet
+B="$OUT/bundle"
+"$L" colorize "$B" --out "$OUT/nojoint.ply" --report "$OUT/nojoint.json" --data "$OUT/data" \
+  --no-joint --quiet
+"$L" colorize "$B" --out "$OUT/joint.ply" --report "$OUT/joint.json" --data "$OUT/data" \
+  2>"$OUT/joint.log"
+grep "joint photometric" "$OUT/joint.log"
+for r in nojoint joint; do
+  "$L" eval "$B" "$OUT/$r.ply" --report "$OUT/$r.json" >"$OUT/$r.eval.json"
+done
+
+# Per-image rotation / translation error against the reference, as JSON.
+errors() {
+  python3 - "$B" "$1" <<'PY'
+import json, math, sys
+bundle, report = sys.argv[1], sys.argv[2]
+ref = {}
+for line in open(f"{bundle}/ground_truth/reference_poses.txt"):
+    if line.strip() and not line.startswith("#"):
+        f = line.split()
+        ref[f[0]] = [float(v) for v in f[1:]]
+def rot(q):
+    x, y, z, w = q
+    return [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]
+out = {}
+for im in json.load(open(report))["images"]:
+    T, g = im["T_world_camera"], ref[im["name"]]
+    A = [[T[4 * r + c] for c in range(3)] for r in range(3)]
+    R = rot(g[3:])
+    tr = sum(R[k][i] * A[k][i] for i in range(3) for k in range(3))
+    deg = math.degrees(math.acos(max(-1.0, min(1.0, (tr - 1) / 2))))
+    out[im["name"]] = {"status": im["status"], "deg": deg,
+                       "m": math.dist([T[3], T[7], T[11]], g[:3]), "T": T}
+print(json.dumps(out))
+PY
+}
+errors "$OUT/nojoint.json" >"$OUT/nojoint.errors.json"
+errors "$OUT/joint.json" >"$OUT/joint.errors.json"
+BLURRED=$(tr '\n' ' ' <"$B/ground_truth/underexposed.txt")
+for name in $BLURRED; do
+  before=$(json "$OUT/nojoint.errors.json" "j['$name']['status']")
+  st=$(json "$OUT/joint.errors.json" "j['$name']['status']")
+  deg=$(json "$OUT/joint.errors.json" "j['$name']['deg']")
+  m=$(json "$OUT/joint.errors.json" "j['$name']['m']")
+  echo "$name: own alignment $before; with the joint step $st, $deg deg, $m m"
+  check "$name kept coarse by its own alignment" "'$before' == 'coarse'"
+  check "$name refined by the joint step" "'$st' == 'refined'"
+  check "$name rotation error $deg <= 0.2 deg" "$deg <= 0.2"
+  check "$name translation error $m <= 0.03 m" "$m <= 0.03"
+  named=$(json "$OUT/joint.json" \
+    "'joint photometric' in [i for i in j['images'] if i['name'] == '$name'][0]['message']")
+  check "$name's message names the joint step" "$named"
+done
+check "the other images hold their poses" "$(python3 - "$OUT" "$BLURRED" <<'PY'
+import json, sys
+a = json.load(open(f"{sys.argv[1]}/nojoint.errors.json"))
+b = json.load(open(f"{sys.argv[1]}/joint.errors.json"))
+print(all(a[n]["T"] == b[n]["T"] for n in a if n not in sys.argv[2].split()))
+PY
+)"
+e0=$(json "$OUT/nojoint.eval.json" "j['color_error']['overall']")
+e1=$(json "$OUT/joint.eval.json" "j['color_error']['overall']")
+echo "color error: --no-joint $e0, joint $e1"
+check "joint step lowers the color error ($e1 < $e0)" "$e1 < $e0"
+
+# Resume: the recolored spills are kept and reused, the output is the same.
+"$L" colorize "$B" --out "$OUT/again.ply" --data "$OUT/data" 2>"$OUT/again.log"
+grep "joint photometric" "$OUT/again.log"
+check "rerun resumes the recolored images" "$(grep -c '(0 recolored, 4 resumed)' "$OUT/again.log") == 1"
+check "rerun writes the same colored.ply" "$(cmp -s "$OUT/joint.ply" "$OUT/again.ply" && echo 1 || echo 0) == 1"
