@@ -840,6 +840,24 @@ components:
         exposure_gain: {type: number}
         time_ms: {type: number}
         alignment: {type: object, description: what the refinement saw and decided}
+        joint:
+          type: object
+          description: >-
+            the joint photometric step across overlapping images (present when
+            it ran); an image kept coarse by its own alignment and accepted here
+            is "refined" with a message naming the step
+          properties:
+            joined: {type: boolean, description: took part (enough shared points)}
+            accepted: {type: boolean, description: its pose was replaced}
+            reason: {type: string, description: why not accepted (empty when accepted)}
+            shared_points: {type: integer}
+            neighbours: {type: integer, description: images it shares >= 20 sampled points with}
+            residual_before: {type: number, description: robust RMS gray difference at the start}
+            residual_after: {type: number}
+            correlation: {type: number, description: of its gray with the others' colors at the end}
+            moved_deg: {type: number}
+            moved_m: {type: number}
+            moved_px: {type: number, description: median image displacement}
         job_state: {type: string, description: only before the run finished}
     Report:
       type: object

@@ -152,7 +152,7 @@ ImageResult ImageResultFromJson(const std::string& text, const std::string& sour
       o.neighbours = jj.at("neighbours").get<int>();
       o.residual_before = jj.at("residual_before").get<double>();
       o.residual_after = jj.at("residual_after").get<double>();
-      o.correlation = jj.at("correlation").get<double>();
+      o.correlation = jj.value("correlation", 0.0);  // absent in the first joint results
       o.moved_deg = jj.at("moved_deg").get<double>();
       o.moved_m = jj.at("moved_m").get<double>();
       o.moved_px = jj.at("moved_px").get<double>();

@@ -55,9 +55,16 @@ StoreJointStage RunJointStageOnStore(const ColoringSession& session,
           ImageResult& r = (*images)[i];
           const std::string path = joint_spill_of(i);
           if (std::filesystem::exists(path, ec)) {
+            // One that cannot be read (another version's, damaged) is
+            // simply colored again.
             ImageResult done;
-            ReadCandidateSpill(path, &done, nullptr);
-            if (SamePose(done.world_from_camera, r.world_from_camera)) {
+            bool readable = true;
+            try {
+              ReadCandidateSpill(path, &done, nullptr);
+            } catch (const std::exception&) {
+              readable = false;
+            }
+            if (readable && SamePose(done.world_from_camera, r.world_from_camera)) {
               r = done;
               reused[k] = 1;
               continue;

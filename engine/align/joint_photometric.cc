@@ -500,21 +500,12 @@ JointResult SolveRound(const std::vector<JointImage>& images,
     result.iterations += static_cast<int>(summary.iterations.size());
   };
 
-  // The residuals before: full resolution, the first-pass poses, exposures
-  // and point values fitted to them.
   auto fit_exposures = [&]() {
     solve(/*poses_fixed=*/true);
     // A gain this far off is a fit gone wrong, not an exposure.
     for (auto& e : exposure)
       if (!(e[0] > 0.05 && e[0] < 20.0)) e = {1.0, 0.0};
   };
-  build_level(0);
-  init_values(/*held_only=*/false);
-  fit_exposures();
-  const std::vector<double> before = residuals();
-  // Coarse to fine, alternating the exposures (poses held) and the poses
-  // (exposures held); the point values restart from the observations' mean
-  // on each level (blur changes them) and are fitted in both.
   // A moving image's exposure fitted at its start is fitted to misplaced
   // texture; it starts from matching the mean and spread of its samples to
   // those of the values the holding images give its points (statistics a
@@ -542,6 +533,16 @@ JointResult SolveRound(const std::vector<JointImage>& images,
       exposure[i] = {a, mv - a * mf};
     }
   };
+  // The residuals before: full resolution, the first-pass poses, exposures
+  // and point values fitted to them.
+  build_level(0);
+  init_values(/*held_only=*/true);
+  match_exposures();
+  fit_exposures();
+  const std::vector<double> before = residuals();
+  // Coarse to fine, alternating the exposures (poses held) and the poses
+  // (exposures held); the point values restart from the observations' mean
+  // on each level (blur changes them) and are fitted in both.
   // The coarsest level keeps >= 64 px across (smaller images have too few
   // pixels for the blurred texture to pin a rotation).
   int coarsest = options.levels - 1;
