@@ -27,6 +27,10 @@ void AlignOptions::Validate() const {
                "search_translation_m must be in [0, 5], got " << search_translation_m);
   LIMNER_CHECK(threads >= 1, "align threads must be >= 1");
   LIMNER_CHECK(min_edge_points >= 6, "min_edge_points must be >= 6");
+  LIMNER_CHECK(edge_only_min_edge_points >= min_edge_points,
+               "edge_only_min_edge_points must be >= min_edge_points");
+  LIMNER_CHECK(edge_only_min_inlier_fraction >= 0 && edge_only_min_inlier_fraction <= 1,
+               "edge_only_min_inlier_fraction must be in [0, 1]");
   LIMNER_CHECK(min_image_edge_pixels >= 0, "min_image_edge_pixels must be >= 0");
   LIMNER_CHECK(min_condition >= 0 && min_condition < 1, "min_condition must be in [0, 1)");
   LIMNER_CHECK(gate_coarse_px >= gate_mid_px && gate_mid_px >= gate_fine_px && gate_fine_px > 0,
@@ -977,13 +981,22 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
     }
   }
   if (ambiguous) return reject(ambiguity);
-  if (!(result.inlier_fraction >= options.min_inlier_fraction)) {
+  // Without the photometric check the edges alone must be convincing:
+  // depth edges of repeated structure (windows, poles) also fit well a few
+  // degrees away.
+  const double min_inliers =
+      use_nid ? options.min_inlier_fraction : options.edge_only_min_inlier_fraction;
+  const int min_edges = use_nid ? options.min_edge_points : options.edge_only_min_edge_points;
+  if (!(result.inlier_fraction >= min_inliers)) {
     std::ostringstream m;
-    m << "too few edge points on image edges at the refined pose: " << result.inlier_fraction;
+    m << "too few edge points on image edges at the refined pose: " << result.inlier_fraction
+      << (use_nid ? "" : " (no intensity: needs ") << (use_nid ? "" : std::to_string(min_inliers))
+      << (use_nid ? "" : ")");
     return reject(m.str());
   }
-  if (static_cast<int>(e_final.size()) < options.min_edge_points)
-    return reject("too few edges at the refined pose: " + std::to_string(e_final.size()));
+  if (static_cast<int>(e_final.size()) < min_edges)
+    return reject("too few edges at the refined pose: " + std::to_string(e_final.size()) +
+                  (use_nid ? "" : " (no intensity: needs " + std::to_string(min_edges) + ")"));
   // A move of under ~1 px re-extracts nearly the same edges, so their score
   // only differs by which boundary points were picked: noise, not evidence.
   const bool tiny_move = RotationDeg(T, start) < 0.06 && CentreDistance(T, start) < 0.01;

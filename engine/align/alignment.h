@@ -82,6 +82,13 @@ struct AlignOptions {
   // At least this fraction of the LiDAR edge points within inlier_gate_px
   // of an image edge at the end.
   double min_inlier_fraction = 0.3;
+  // The same two guards when the scene has no intensity (no photometric
+  // check): measured on the synthetic street with intensity stripped, the
+  // edge-only fits accepted 4.3-5.6 deg off had 225-283 edge points and
+  // 0.72-0.84 of them on image edges, the ones within 1.1 deg 308-460 and
+  // 0.87-0.90.
+  int edge_only_min_edge_points = 300;
+  double edge_only_min_inlier_fraction = 0.85;
   void Validate() const;
 };
 

@@ -53,7 +53,11 @@ struct JointPhotometricOptions {
   // ... and only if its gray correlates this well with the point values
   // (Pearson, at full resolution): a pose that matches nothing can still
   // lower its residual by fitting its exposure towards a flat image.
-  double min_correlation = 0.9;
+  // Measured on the synthetic street: frames placed within 0.11 deg reach
+  // 0.984-1.000; frames aligned to refined neighbours that were themselves
+  // 0.5-1.1 deg off (a map without intensity) 0.915-0.968, an image of
+  // another place 0.40. Refusing is the safe failure: the frame stays coarse.
+  double min_correlation = 0.97;
   // Rounds (without move_refined): the images accepted in one round hold
   // in the next, so chains of overlapping coarse images are reached.
   int rounds = 3;
