@@ -139,6 +139,21 @@ size_t ColorizeFromSource(const SceneSource& scenes, const Camera& camera,
   return scene_points;
 }
 
+// Colors the image at r's pose with r's reprojection error; fills r's
+// scene and candidate counts.
+void ColorizeResultImage(const SceneSource& scenes, const Camera& camera, const ImageView& view,
+                         size_t index, const ColorizeOptions& options, const CandidateSink& sink,
+                         ImageResult* r) {
+  r->scene_points = ColorizeFromSource(
+      scenes, camera, r->world_from_camera, view, static_cast<uint16_t>(index),
+      static_cast<float>(r->reprojection_error_px), options,
+      [&](CandidateList* run) {
+        sink(run);
+        run->clear();
+      },
+      &r->candidates);
+}
+
 }  // namespace
 
 SceneOptions AlignmentSceneOptions(const ColorizeOptions& options) {
@@ -225,14 +240,7 @@ ImageResult RunImageJob(const SceneSource& scenes, const BundleImage& entry, con
   const cv::Mat pixels = LoadImageChecked(entry.path, &camera);
   const ImageView view{pixels.data, pixels.cols, pixels.rows, pixels.step};
   if (options.refine) RefinePose(scenes, camera, view, options, &r);
-  r.scene_points = ColorizeFromSource(
-      scenes, camera, r.world_from_camera, view, static_cast<uint16_t>(index),
-      static_cast<float>(r.reprojection_error_px), options,
-      [&](CandidateList* run) {
-        sink(run);
-        run->clear();
-      },
-      &r.candidates);
+  ColorizeResultImage(scenes, camera, view, index, options, sink, &r);
   r.time_ms = MsSince(job_start);
   return r;
 }
@@ -245,14 +253,7 @@ ImageResult RecolorImageJob(const SceneSource& scenes, const BundleImage& entry,
   ImageResult r = result;
   const cv::Mat pixels = LoadImageChecked(entry.path, &camera);
   const ImageView view{pixels.data, pixels.cols, pixels.rows, pixels.step};
-  r.scene_points = ColorizeFromSource(
-      scenes, camera, r.world_from_camera, view, static_cast<uint16_t>(index),
-      static_cast<float>(r.reprojection_error_px), options,
-      [&](CandidateList* run) {
-        sink(run);
-        run->clear();
-      },
-      &r.candidates);
+  ColorizeResultImage(scenes, camera, view, index, options, sink, &r);
   r.time_ms += MsSince(job_start);
   return r;
 }

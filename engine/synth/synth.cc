@@ -246,28 +246,22 @@ SynthSummary WriteSynthBundle(const std::string& out_dir, const SynthOptions& o)
   WriteText(root / "ground_truth" / "reference_poses.txt", FormatImagePoses(reference));
   WriteText(root / "ground_truth" / "exposure.txt", exposure_txt);
 
-  // Images; the motion-blurred ones spread evenly over the path.
-  std::vector<char> blurred(o.images, 0);
-  {
+  // Images. The degraded ones are spread evenly over the path (the dark
+  // ones offset from the blurred ones' spacing, so the two sets rarely
+  // meet) and named in ground_truth/FILE.
+  auto spread = [&](int count, double offset, const char* file) {
+    std::vector<char> picked(o.images, 0);
     std::string names;
-    for (int k = 0; k < o.motion_blur_images; ++k) {
-      const int i = static_cast<int>((k + 0.5) * o.images / o.motion_blur_images);
-      blurred[i] = 1;
+    for (int k = 0; k < count; ++k) {
+      const int i = static_cast<int>((k + offset) * o.images / count);
+      picked[i] = 1;
       names += ImageName(i) + "\n";
     }
-    if (o.motion_blur_images > 0) WriteText(root / "ground_truth" / "motion_blurred.txt", names);
-  }
-  std::vector<char> dark(o.images, 0);
-  {
-    std::string names;
-    for (int k = 0; k < o.underexposed_images; ++k) {
-      // Offset from the blurred ones' spacing, so the two sets rarely meet.
-      const int i = static_cast<int>((k + 0.25) * o.images / o.underexposed_images);
-      dark[i] = 1;
-      names += ImageName(i) + "\n";
-    }
-    if (o.underexposed_images > 0) WriteText(root / "ground_truth" / "underexposed.txt", names);
-  }
+    if (count > 0) WriteText(root / "ground_truth" / file, names);
+    return picked;
+  };
+  const std::vector<char> blurred = spread(o.motion_blur_images, 0.5, "motion_blurred.txt");
+  const std::vector<char> dark = spread(o.underexposed_images, 0.25, "underexposed.txt");
   {
     const PixelRays rays(camera, 4, threads);
     std::atomic<int> done{0};

@@ -28,6 +28,7 @@
 #include "storage/candidate_spill.h"
 #include "storage/tile_cache.h"
 #include "storage/tile_store.h"
+#include "tests/unit/small_synth.h"
 #include "tests/unit/temp_dir.h"
 
 namespace limner::storage {
@@ -222,14 +223,7 @@ class StoreVsMemory : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
     dir_ = new TempDir();
-    synth::SynthOptions so;
-    so.points = 150'000;
-    so.images = 6;
-    so.path_length_m = 40;
-    so.width = 640;
-    so.height = 512;
-    so.progress = false;
-    synth::WriteSynthBundle(dir_->path() + "/bundle", so);
+    limner::testing::WriteSmallSynthBundle(dir_->path() + "/bundle", 150'000, 6, 40);
   }
   static void TearDownTestSuite() {
     delete dir_;

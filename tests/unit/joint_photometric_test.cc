@@ -15,7 +15,7 @@
 #include "engine/joint_stage.h"
 #include "engine/pipeline.h"
 #include "engine/report.h"
-#include "engine/synth/synth.h"
+#include "tests/unit/small_synth.h"
 #include "tests/unit/temp_dir.h"
 
 namespace limner {
@@ -27,14 +27,7 @@ class JointStage : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
     dir_ = new TempDir();
-    synth::SynthOptions so;
-    so.points = 400'000;
-    so.images = 12;
-    so.path_length_m = 30;
-    so.width = 640;
-    so.height = 512;
-    so.progress = false;
-    synth::WriteSynthBundle(dir_->path() + "/bundle", so);
+    limner::testing::WriteSmallSynthBundle(dir_->path() + "/bundle", 400'000, 12, 30);
   }
   static void TearDownTestSuite() {
     delete dir_;

@@ -123,21 +123,30 @@ TEST(Merge, ParsesModeNames) {
   EXPECT_THROW(ParseMergeMode("median"), Error);
 }
 
-TEST(Exposure, RecoversRelativeGains) {
-  const std::vector<float> truth = {0.9f, 1.1f, 1.0f, 0.95f, 1.05f};
-  std::mt19937 rng(3);
-  std::uniform_int_distribution<int> albedo(40, 180);
-  std::normal_distribution<float> noise(0, 1.5f);
+// Candidates of `points` points seen by images of gains `truth`: albedo
+// uniform in [lo, hi], each point seen by a subset of the images, noise of
+// sigma `noise` gray levels.
+std::vector<CandidateList> GainViews(const std::vector<float>& truth, uint32_t points,
+                                     unsigned seed, int lo, int hi, float noise_sigma) {
+  std::mt19937 rng(seed);
+  std::uniform_int_distribution<int> albedo(lo, hi);
+  std::normal_distribution<float> noise(0, noise_sigma);
   std::vector<CandidateList> lists(truth.size());
-  const uint32_t points = 5000;
   for (uint32_t p = 0; p < points; ++p) {
     const int a = albedo(rng);
     for (size_t i = 0; i < truth.size(); ++i) {
-      if ((p + i) % 3 == 0) continue;  // each point seen by a subset of the images
+      if ((p + i) % 3 == 0) continue;
       const float v = std::clamp(a * truth[i] + noise(rng), 0.0f, 255.0f);
       lists[i].push_back(Make(p, i, static_cast<uint8_t>(std::lround(v)), 10, 5, 1));
     }
   }
+  return lists;
+}
+
+TEST(Exposure, RecoversRelativeGains) {
+  const std::vector<float> truth = {0.9f, 1.1f, 1.0f, 0.95f, 1.05f};
+  const uint32_t points = 5000;
+  const std::vector<CandidateList> lists = GainViews(truth, points, 3, 40, 180, 1.5f);
   const std::vector<float> gains = EstimateExposureGains(points, lists, ExposureOptions{});
   double log_mean = 0;
   for (float g : truth) log_mean += std::log(g);
@@ -154,19 +163,8 @@ TEST(Exposure, AFailedExposureDoesNotShiftTheOthers) {
   // keep ~1 (the gauge is the mean of the images near the median; with the
   // plain mean they would all read 1.22), and the dark one reads ~0.3.
   const std::vector<float> truth = {1.0f, 1.02f, 0.98f, 1.0f, 1.01f, 0.3f};
-  std::mt19937 rng(5);
-  std::uniform_int_distribution<int> albedo(60, 200);
-  std::normal_distribution<float> noise(0, 1.0f);
-  std::vector<CandidateList> lists(truth.size());
   const uint32_t points = 5000;
-  for (uint32_t p = 0; p < points; ++p) {
-    const int a = albedo(rng);
-    for (size_t i = 0; i < truth.size(); ++i) {
-      if ((p + i) % 3 == 0) continue;
-      const float v = std::clamp(a * truth[i] + noise(rng), 0.0f, 255.0f);
-      lists[i].push_back(Make(p, i, static_cast<uint8_t>(std::lround(v)), 10, 5, 1));
-    }
-  }
+  const std::vector<CandidateList> lists = GainViews(truth, points, 5, 60, 200, 1.0f);
   const std::vector<float> gains = EstimateExposureGains(points, lists, ExposureOptions{});
   for (size_t i = 0; i + 1 < truth.size(); ++i) EXPECT_NEAR(gains[i], truth[i], 0.02) << i;
   EXPECT_NEAR(gains[5], 0.3, 0.02);
