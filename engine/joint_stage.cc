@@ -93,15 +93,23 @@ JointStageResult RunJointStage(const std::vector<BundleImage>& entries,
             });
   std::vector<Eigen::Vector3d> points;
   std::vector<JointObservation> observations;
+  // The images whose gray the solve reads: the moving ones and those they
+  // share a point with (a refined image elsewhere on the path is not read).
+  std::vector<char> needed(results->size(), jo.move_refined ? 1 : 0);
   for (size_t b = 0; b < sampled.size();) {
     size_t e = b;
     while (e < sampled.size() && sampled[e].point == sampled[b].point) ++e;
     if (e - b >= 2) {
       const uint32_t index = static_cast<uint32_t>(points.size());
       points.push_back(sampled[b].position);
-      for (size_t k = b; k < e; ++k)
+      bool moving = false;
+      for (size_t k = b; k < e; ++k) {
         if (k == b || sampled[k].image != sampled[k - 1].image)
           observations.push_back({index, sampled[k].image});
+        moving |= (*results)[sampled[k].image].status != "refined";
+      }
+      if (moving)
+        for (size_t k = b; k < e; ++k) needed[sampled[k].image] = 1;
     }
     b = e;
   }
@@ -117,6 +125,7 @@ JointStageResult RunJointStage(const std::vector<BundleImage>& entries,
   }
   std::vector<cv::Mat> grays(results->size());
   for (size_t i : taking) {
+    if (!needed[i]) continue;
     grays[i] = cv::imread(entries[i].path, cv::IMREAD_GRAYSCALE);
     LIMNER_CHECK(!grays[i].empty(), entries[i].path << ": cannot decode image for the joint stage");
     images[i].gray = ImageView{grays[i].data, grays[i].cols, grays[i].rows, grays[i].step};

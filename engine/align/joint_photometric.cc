@@ -242,7 +242,8 @@ JointResult SolveRound(const std::vector<JointImage>& images,
       JointImageOutcome& out = result.images[i];
       out.shared_points = shared[i];
       if (images[i].gray.data == nullptr)
-        out.reason = "no image";
+        out.reason =
+            "no gray given (the stage reads only images that share a point with a moving one)";
       else if (shared[i] < options.min_shared_points)
         out.reason = "shares " + std::to_string(shared[i]) + " points with other images (needs " +
                      std::to_string(options.min_shared_points) + ")";
