@@ -1,7 +1,6 @@
 #include "engine/joint_stage.h"
 
 #include <algorithm>
-#include <chrono>
 #include <cmath>
 #include <opencv2/imgcodecs.hpp>
 
@@ -34,7 +33,6 @@ JointStageResult RunJointStage(const std::vector<BundleImage>& entries,
                                const std::map<std::string, Camera>& cameras,
                                const CandidateStream& candidates, const ColorizeOptions& options,
                                std::vector<ImageResult>* results) {
-  const auto t0 = std::chrono::steady_clock::now();
   LIMNER_CHECK(entries.size() == results->size(), "joint stage: " << entries.size()
                                                                   << " images but "
                                                                   << results->size() << " results");
@@ -136,6 +134,8 @@ JointStageResult RunJointStage(const std::vector<BundleImage>& entries,
   stage.ran = true;
   stage.points = solved.points;
   stage.observations = solved.observations;
+  stage.rounds = solved.rounds;
+  stage.iterations = solved.iterations;
 
   // A coarse image the step aligned is as reliable as the refined images it
   // was aligned to: it takes their median reprojection error.
@@ -158,8 +158,6 @@ JointStageResult RunJointStage(const std::vector<BundleImage>& entries,
     }
     stage.moved.push_back(i);
   }
-  stage.time_ms =
-      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   return stage;
 }
 

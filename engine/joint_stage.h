@@ -29,7 +29,8 @@ struct JointStageResult {
   std::string skipped;        // why it did not run (when !ran)
   std::vector<size_t> moved;  // images whose pose changed: recolor them
   size_t points = 0, observations = 0;
-  double time_ms = 0;
+  int rounds = 0;      // rounds that accepted an image
+  int iterations = 0;  // Ceres iterations over all solves
 };
 
 // Runs the step over results (the image jobs' outcomes, one per entry):

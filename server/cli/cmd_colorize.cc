@@ -234,7 +234,9 @@ void RunColorize(const ColorizeArgs& args) {
     say("colorize: joint photometric step: " + std::to_string(joint.stage.points) +
         " shared points, " + std::to_string(joint.stage.moved.size()) + " images moved (" +
         std::to_string(joint.recolored) + " recolored, " + std::to_string(joint.reused) +
-        " resumed) in " + std::to_string(static_cast<int>(joint.ms / 1000)) + " s");
+        " resumed) in " + std::to_string(static_cast<int>(joint.ms / 1000)) + " s, " +
+        std::to_string(joint.stage.rounds) + " rounds, " + std::to_string(joint.stage.iterations) +
+        " solver iterations");
   else
     say("colorize: joint photometric step skipped: " + joint.stage.skipped);
 
