@@ -17,7 +17,7 @@ namespace {
 // pose's error).
 struct SampledObservation {
   uint32_t point;
-  uint16_t image;
+  uint32_t image;
   Eigen::Vector3d position;
 };
 
@@ -25,6 +25,55 @@ double Median(std::vector<double> v) {
   if (v.empty()) return 0;
   std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
   return v[v.size() / 2];
+}
+
+// The shared points of the session: each point seen by two or more images,
+// one of them moving, with the images that see it (sorted by point, then
+// image; obs[begin[p] .. begin[p + 1]) are point p's).
+struct SharedPoints {
+  std::vector<Eigen::Vector3d> position;
+  std::vector<uint32_t> begin;
+  std::vector<uint32_t> image;  // session image index of each observation
+  size_t size() const { return position.size(); }
+};
+
+// A solve's images: the moving ones and the images they share points with,
+// at most the stage's image cap (every image's gray is held during a solve).
+struct Batch {
+  std::vector<size_t> moving;
+  std::vector<size_t> images;  // sorted, moving ones included
+};
+
+// Greedy in session order (neighbouring images are usually near in it), so
+// a batch's moving images share most of their neighbours. A moving image
+// whose neighbours alone pass the cap keeps those it shares most points with.
+std::vector<Batch> MakeBatches(const std::vector<size_t>& moving,
+                               const std::vector<std::vector<std::pair<size_t, int>>>& neighbours,
+                               size_t cap) {
+  std::vector<Batch> batches;
+  Batch current;
+  for (size_t k = 0; k < moving.size(); ++k) {
+    std::vector<std::pair<size_t, int>> nb = neighbours[k];
+    std::sort(nb.begin(), nb.end(), [](const auto& a, const auto& b) {
+      return a.second != b.second ? a.second > b.second : a.first < b.first;
+    });
+    if (nb.size() + 1 > cap) nb.resize(cap - 1);
+    std::vector<size_t> own = {moving[k]};
+    for (const auto& [image, count] : nb) own.push_back(image);
+    std::sort(own.begin(), own.end());
+    std::vector<size_t> merged;
+    std::set_union(current.images.begin(), current.images.end(), own.begin(), own.end(),
+                   std::back_inserter(merged));
+    if (!current.moving.empty() && merged.size() > cap) {
+      batches.push_back(std::move(current));
+      current = Batch();
+      merged = own;
+    }
+    current.moving.push_back(moving[k]);
+    current.images = std::move(merged);
+  }
+  if (!current.moving.empty()) batches.push_back(std::move(current));
+  return batches;
 }
 
 }  // namespace
@@ -54,110 +103,207 @@ JointStageResult RunJointStage(const std::vector<BundleImage>& entries,
     stage.skipped = "fewer than two images with candidates";
     return stage;
   }
-  size_t coarse = 0;
-  for (size_t i : taking) coarse += (*results)[i].status != "refined";
-  if (coarse == 0 && !jo.move_refined) {
+  std::vector<char> is_moving(results->size(), 0);
+  std::vector<size_t> moving;
+  for (size_t i : taking)
+    if (jo.move_refined || (*results)[i].status != "refined") is_moving[i] = 1, moving.push_back(i);
+  if (moving.empty()) {
     stage.skipped = "every image was refined by its own alignment";
     return stage;
   }
-  if (taking.size() > static_cast<size_t>(options.joint_max_images)) {
-    // Every image's gray is held during the solve.
-    stage.skipped = std::to_string(taking.size()) + " images, more than joint_max_images (" +
-                    std::to_string(options.joint_max_images) + ")";
+  const size_t cap = static_cast<size_t>(options.joint_max_images);
+  if (jo.move_refined && taking.size() > cap) {
+    // Every image moves with every other: one solve, which cannot be split.
+    stage.skipped = std::to_string(taking.size()) + " images move together, more than " +
+                    "joint_max_images (" + std::to_string(cap) + ")";
     return stage;
   }
 
   // A hash sample of the points, the same for every image, about
   // samples_per_image of the median image's candidates; candidates at depth
   // edges or the border are left out (their color is the least certain).
+  // Only the points a moving image samples say anything about a moving
+  // pose: they are found first, then every image's observations of them.
   const double fraction =
       std::min(1.0, static_cast<double>(jo.samples_per_image) / std::max(1.0, Median(counts)));
+  auto sampled_candidate = [&](const Candidate& c) {
+    return c.flags == 0 && SampledPoint(c.point ^ 0x5bd1e995u, fraction);
+  };
+  std::vector<uint32_t> wanted;
+  for (size_t i : moving)
+    candidates(i, [&](const CandidateList& chunk) {
+      for (const Candidate& c : chunk)
+        if (sampled_candidate(c)) wanted.push_back(c.point);
+    });
+  std::sort(wanted.begin(), wanted.end());
+  wanted.erase(std::unique(wanted.begin(), wanted.end()), wanted.end());
   std::vector<SampledObservation> sampled;
   for (size_t i : taking) {
     const ImageResult& r = (*results)[i];
     const Camera& camera = cameras.at(entries[i].camera);
     candidates(i, [&](const CandidateList& chunk) {
       for (const Candidate& c : chunk) {
-        if (c.flags != 0 || !SampledPoint(c.point ^ 0x5bd1e995u, fraction)) continue;
+        if (!sampled_candidate(c) || !std::binary_search(wanted.begin(), wanted.end(), c.point))
+          continue;
         const Eigen::Vector3d ray = camera.PixelToRay(Eigen::Vector2d(c.u, c.v)).normalized();
-        sampled.push_back({c.point, static_cast<uint16_t>(i),
+        sampled.push_back({c.point, static_cast<uint32_t>(i),
                            r.world_from_camera * (ray * static_cast<double>(c.range_m))});
       }
     });
   }
+  wanted = {};
   std::sort(sampled.begin(), sampled.end(),
             [](const SampledObservation& a, const SampledObservation& b) {
               return a.point != b.point ? a.point < b.point : a.image < b.image;
             });
-  std::vector<Eigen::Vector3d> points;
-  std::vector<JointObservation> observations;
-  // The images whose gray the solve reads: the moving ones and those they
-  // share a point with (a refined image elsewhere on the path is not read).
-  std::vector<char> needed(results->size(), jo.move_refined ? 1 : 0);
+  SharedPoints shared;
   for (size_t b = 0; b < sampled.size();) {
     size_t e = b;
     while (e < sampled.size() && sampled[e].point == sampled[b].point) ++e;
-    if (e - b >= 2) {
-      const uint32_t index = static_cast<uint32_t>(points.size());
-      points.push_back(sampled[b].position);
-      bool moving = false;
-      for (size_t k = b; k < e; ++k) {
-        if (k == b || sampled[k].image != sampled[k - 1].image)
-          observations.push_back({index, sampled[k].image});
-        moving |= (*results)[sampled[k].image].status != "refined";
-      }
-      if (moving)
-        for (size_t k = b; k < e; ++k) needed[sampled[k].image] = 1;
+    size_t first = shared.image.size();
+    for (size_t k = b; k < e; ++k)
+      if (k == b || sampled[k].image != sampled[k - 1].image)
+        shared.image.push_back(sampled[k].image);
+    if (shared.image.size() - first >= 2) {
+      shared.begin.push_back(static_cast<uint32_t>(first));
+      shared.position.push_back(sampled[b].position);
+    } else {
+      shared.image.resize(first);
     }
     b = e;
   }
-  sampled.clear();
-  sampled.shrink_to_fit();
+  shared.begin.push_back(static_cast<uint32_t>(shared.image.size()));
+  sampled = {};
 
-  std::vector<JointImage> images(results->size());
-  for (size_t i = 0; i < results->size(); ++i) {
-    const ImageResult& r = (*results)[i];
-    images[i].camera = &cameras.at(entries[i].camera);
-    images[i].world_from_camera = r.world_from_camera;
-    images[i].refined = r.status == "refined";
-  }
-  std::vector<cv::Mat> grays(results->size());
-  for (size_t i : taking) {
-    if (!needed[i]) continue;
-    grays[i] = cv::imread(entries[i].path, cv::IMREAD_GRAYSCALE);
-    LIMNER_CHECK(!grays[i].empty(), entries[i].path << ": cannot decode image for the joint stage");
-    images[i].gray = ImageView{grays[i].data, grays[i].cols, grays[i].rows, grays[i].step};
-  }
+  // Each moving image's neighbours, with the number of points they share
+  // (the holding ones only: a moving image is never fitted to another).
+  std::vector<int> moving_slot(results->size(), -1);
+  for (size_t k = 0; k < moving.size(); ++k) moving_slot[moving[k]] = static_cast<int>(k);
+  std::vector<std::map<size_t, int>> shared_with(moving.size());
+  for (size_t p = 0; p < shared.size(); ++p)
+    for (uint32_t a = shared.begin[p]; a < shared.begin[p + 1]; ++a) {
+      const int slot = moving_slot[shared.image[a]];
+      if (slot < 0) continue;
+      for (uint32_t b = shared.begin[p]; b < shared.begin[p + 1]; ++b)
+        if (b != a && (jo.move_refined || !is_moving[shared.image[b]]))
+          ++shared_with[slot][shared.image[b]];
+    }
+  std::vector<std::vector<std::pair<size_t, int>>> neighbours(moving.size());
+  for (size_t k = 0; k < moving.size(); ++k)
+    neighbours[k].assign(shared_with[k].begin(), shared_with[k].end());
+  shared_with.clear();
+
   JointPhotometricOptions solve_options = jo;
   solve_options.threads = ResolveThreads(options.threads);
-  const JointResult solved = SolveJointPhotometric(images, points, observations, solve_options);
-  stage.ran = true;
-  stage.points = solved.points;
-  stage.observations = solved.observations;
-  stage.rounds = solved.rounds;
-  stage.iterations = solved.iterations;
+  // Sweeps: an image accepted in one batch holds in the batches after it; a
+  // moving image refused before one of its neighbours was accepted is tried
+  // again in the next sweep (as the solver's rounds do within one batch).
+  std::vector<char> accepted(results->size(), 0);
+  std::vector<size_t> pending = moving;
+  for (int sweep = 0; sweep < std::max(1, jo.rounds) && !pending.empty(); ++sweep) {
+    std::vector<std::vector<std::pair<size_t, int>>> pending_neighbours;
+    for (size_t i : pending) pending_neighbours.push_back(neighbours[moving_slot[i]]);
+    const std::vector<Batch> batches = MakeBatches(pending, pending_neighbours, cap);
+    std::vector<char> accepted_this_sweep(results->size(), 0);
+    for (const Batch& batch : batches) {
+      // Local indices; a moving image of another batch that is still coarse
+      // takes no part (its pose is only a guess), one accepted earlier holds.
+      std::vector<int> local(results->size(), -1);
+      std::vector<size_t> global;
+      std::vector<char> in_batch(results->size(), 0);
+      for (size_t i : batch.moving) in_batch[i] = 1;
+      for (size_t i : batch.images) {
+        const bool holds = !jo.move_refined && (*results)[i].status == "refined";
+        if (!in_batch[i] && !holds) continue;
+        local[i] = static_cast<int>(global.size());
+        global.push_back(i);
+      }
+      std::vector<JointImage> images(global.size());
+      std::vector<cv::Mat> grays(global.size());
+      for (size_t l = 0; l < global.size(); ++l) {
+        const size_t i = global[l];
+        const ImageResult& r = (*results)[i];
+        images[l].camera = &cameras.at(entries[i].camera);
+        images[l].world_from_camera = r.world_from_camera;
+        images[l].refined = r.status == "refined";
+        grays[l] = cv::imread(entries[i].path, cv::IMREAD_GRAYSCALE);
+        LIMNER_CHECK(!grays[l].empty(),
+                     entries[i].path << ": cannot decode image for the joint stage");
+        images[l].gray = ImageView{grays[l].data, grays[l].cols, grays[l].rows, grays[l].step};
+      }
+      std::vector<Eigen::Vector3d> points;
+      std::vector<JointObservation> observations;
+      for (size_t p = 0; p < shared.size(); ++p) {
+        bool mine = false;
+        for (uint32_t a = shared.begin[p]; a < shared.begin[p + 1]; ++a)
+          mine |= in_batch[shared.image[a]] != 0;
+        if (!mine) continue;
+        const uint32_t index = static_cast<uint32_t>(points.size());
+        size_t kept = 0;
+        for (uint32_t a = shared.begin[p]; a < shared.begin[p + 1]; ++a)
+          if (local[shared.image[a]] >= 0)
+            observations.push_back({index, static_cast<uint16_t>(local[shared.image[a]])}), ++kept;
+        if (kept >= 2)
+          points.push_back(shared.position[p]);
+        else
+          observations.resize(observations.size() - kept);
+      }
+      const JointResult solved = SolveJointPhotometric(images, points, observations, solve_options);
+      stage.ran = true;
+      ++stage.batches;
+      stage.max_batch_images = std::max(stage.max_batch_images, global.size());
+      stage.points += solved.points;
+      stage.observations += solved.observations;
+      stage.rounds = std::max(stage.rounds, solved.rounds);
+      stage.iterations += solved.iterations;
 
-  // A coarse image the step aligned is as reliable as the refined images it
-  // was aligned to: it takes their median reprojection error.
-  std::vector<double> refined_px;
-  for (size_t i : taking)
-    if ((*results)[i].status == "refined" && solved.images[i].joined)
-      refined_px.push_back((*results)[i].reprojection_error_px);
-  const double neighbours_px =
-      refined_px.empty() ? options.prior_reprojection_px : Median(refined_px);
-  for (size_t i : taking) {
-    ImageResult& r = (*results)[i];
-    r.joint_attempted = true;
-    r.joint = solved.images[i];
-    if (!r.joint.accepted) continue;
-    r.world_from_camera = r.joint.world_from_camera;
-    if (r.status != "refined") {
-      r.status = "refined";
-      r.message = "aligned by the joint photometric step (own alignment: " + r.message + ")";
-      r.reprojection_error_px = neighbours_px;
+      // A coarse image the step aligned is as reliable as the refined images
+      // it was aligned to: it takes their median reprojection error.
+      std::vector<double> refined_px;
+      for (size_t l = 0; l < global.size(); ++l)
+        if (images[l].refined && solved.images[l].joined)
+          refined_px.push_back((*results)[global[l]].reprojection_error_px);
+      const double neighbours_px =
+          refined_px.empty() ? options.prior_reprojection_px : Median(refined_px);
+      for (size_t l = 0; l < global.size(); ++l) {
+        const size_t i = global[l];
+        ImageResult& r = (*results)[i];
+        const JointImageOutcome& outcome = solved.images[l];
+        if (!in_batch[i]) {
+          // A holding image lends its colors to several batches: report the
+          // one it shared most points in.
+          if (!r.joint_attempted || outcome.shared_points > r.joint.shared_points)
+            r.joint = outcome;
+          r.joint_attempted = true;
+          continue;
+        }
+        r.joint_attempted = true;
+        r.joint = outcome;
+        if (!outcome.accepted) continue;
+        r.world_from_camera = outcome.world_from_camera;
+        if (r.status != "refined") {
+          r.status = "refined";
+          r.message = "aligned by the joint photometric step (own alignment: " + r.message + ")";
+          r.reprojection_error_px = neighbours_px;
+        }
+        accepted[i] = accepted_this_sweep[i] = 1;
+      }
     }
-    stage.moved.push_back(i);
+    // Retry the refused images one of whose neighbours was accepted in a
+    // batch after theirs (or in a later round of their own).
+    std::vector<size_t> retry;
+    if (!jo.move_refined && batches.size() > 1)
+      for (size_t i : pending) {
+        if (accepted[i]) continue;
+        bool fresh = false;
+        for (const auto& [image, count] : neighbours[moving_slot[i]])
+          fresh |= accepted_this_sweep[image] != 0;
+        if (fresh) retry.push_back(i);
+      }
+    pending = std::move(retry);
   }
+  for (size_t i : moving)
+    if (accepted[i]) stage.moved.push_back(i);
   return stage;
 }
 

@@ -29,15 +29,20 @@ struct JointStageResult {
   std::string skipped;        // why it did not run (when !ran)
   std::vector<size_t> moved;  // images whose pose changed: recolor them
   size_t points = 0, observations = 0;
-  int rounds = 0;      // rounds that accepted an image
+  int rounds = 0;      // most rounds of one solve that accepted an image
   int iterations = 0;  // Ceres iterations over all solves
+  // Solves: each holds the grays of at most ColorizeOptions::joint_max_images
+  // images (the moving ones and the images they share points with).
+  int batches = 0;
+  size_t max_batch_images = 0;
 };
 
-// Runs the step over results (the image jobs' outcomes, one per entry):
-// every image with candidates takes part. Updates each taking part's
-// result->joint, and for a moved image its pose, status (a coarse image the
-// step aligned becomes "refined") and reprojection error. The moved images'
-// candidates are stale afterwards: recolor them with RecolorImageJob.
+// Runs the step over results (the image jobs' outcomes, one per entry): the
+// images kept coarse move against the refined images they share points with
+// (every image moves with `joint.move_refined`), in batches of at most
+// options.joint_max_images images. Updates each taking part's result->joint, and for a moved image
+// its pose, status (a coarse image the step aligned becomes "refined") and reprojection error. The
+// moved images' candidates are stale afterwards: recolor them with RecolorImageJob.
 JointStageResult RunJointStage(const std::vector<BundleImage>& entries,
                                const std::map<std::string, Camera>& cameras,
                                const CandidateStream& candidates, const ColorizeOptions& options,

@@ -186,7 +186,8 @@ void ColorizeOptions::Validate() const {
   exposure.Validate();
   if (refine) align.Validate();
   joint.Validate();
-  LIMNER_CHECK(joint_max_images >= 2, "joint_max_images must be >= 2");
+  LIMNER_CHECK(joint_max_images >= 2 && joint_max_images <= 65535,
+               "joint_max_images must be in [2, 65535], got " << joint_max_images);
 }
 
 PreparedSession PrepareSession(const PointCloud& map, const ColorizeOptions& options) {

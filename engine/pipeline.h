@@ -41,8 +41,11 @@ struct ColorizeOptions {
   size_t max_scene_points = 2'000'000;
   AlignOptions align;
   // The joint photometric step across overlapping images after the image
-  // jobs (joint_stage.h); runs when refine is on. Every image's gray is held
-  // during its solve, so sessions of more images skip it.
+  // jobs (joint_stage.h); runs when refine is on. A solve holds the gray of
+  // each image in it, so the moving images are solved in batches of at most
+  // joint_max_images images with their neighbours (~6 MB each at 1920x1200,
+  // pyramid included); with joint.move_refined every image moves in one
+  // solve, so larger sessions skip the step.
   JointPhotometricOptions joint;
   int joint_max_images = 600;
   int threads = 0;  // 0 = all cores

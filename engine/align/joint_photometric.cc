@@ -247,7 +247,9 @@ JointResult SolveRound(const std::vector<JointImage>& images,
       else if (shared[i] < options.min_shared_points)
         out.reason = "shares " + std::to_string(shared[i]) + " points with other images (needs " +
                      std::to_string(options.min_shared_points) + ")";
-      else if (with_refined[i] < options.min_shared_points / 3)
+      else if ((options.move_refined || !images[i].refined) &&
+               with_refined[i] < options.min_shared_points / 3)
+        // A moving image needs anchors; a holding one is an anchor.
         out.reason = "shares too few points with refined images";
       else
         joined[i] = 1;

@@ -235,6 +235,8 @@ void RunColorize(const ColorizeArgs& args) {
         " shared points, " + std::to_string(joint.stage.moved.size()) + " images moved (" +
         std::to_string(joint.recolored) + " recolored, " + std::to_string(joint.reused) +
         " resumed) in " + std::to_string(static_cast<int>(joint.ms / 1000)) + " s, " +
+        std::to_string(joint.stage.batches) +
+        " batch(es) of <= " + std::to_string(joint.stage.max_batch_images) + " images, " +
         std::to_string(joint.stage.rounds) + " rounds, " + std::to_string(joint.stage.iterations) +
         " solver iterations");
   else
@@ -272,6 +274,10 @@ void AddColorizeCommand(CLI::App& app) {
   cmd->add_flag("--joint-all", args->joint_all,
                 "in the joint step, move the images refined on their own too (default: only "
                 "the images kept coarse move, against the others' colors)");
+  cmd->add_option("--joint-max-images", args->options.joint_max_images,
+                  "images whose grays one joint solve holds (default 600, ~6 MB each at "
+                  "1920x1200): more are solved in batches")
+      ->check(CLI::Range(2, 65535));
   cmd->add_option("--threads", args->options.threads, "worker threads (default: all cores)")
       ->check(CLI::NonNegativeNumber);
   cmd->add_option("--data", args->data_dir,

@@ -11,7 +11,9 @@
 #   - no other frame's pose changes (they hold);
 #   - the color error is lower with the step;
 #   - a rerun on the same --data resumes the step's recolored spills and
-#     writes the same colored.ply byte for byte.
+#     writes the same colored.ply byte for byte;
+#   - with --joint-max-images 8 the step runs in several solves, each
+#     holding at most 8 grays, and places the dark frames as well.
 source "$(dirname "$0")/lib.sh"
 OUT="$LIMNER_TEST_OUT/joint_synth"
 rm -rf "$OUT" && mkdir -p "$OUT"
@@ -89,3 +91,25 @@ check "joint step lowers the color error ($e1 < $e0)" "$e1 < $e0"
 grep "joint photometric" "$OUT/again.log"
 check "rerun resumes the recolored images" "$(grep -c '(0 recolored, 4 resumed)' "$OUT/again.log") == 1"
 check "rerun writes the same colored.ply" "$(cmp -s "$OUT/joint.ply" "$OUT/again.ply" && echo 1 || echo 0) == 1"
+
+# The same step in batches: at most 8 images' grays held per solve (the
+# session has 40), on the same store (the image jobs are resumed).
+"$L" colorize "$B" --out "$OUT/batched.ply" --report "$OUT/batched.json" --data "$OUT/data" \
+  --joint-max-images 8 2>"$OUT/batched.log"
+grep "joint photometric" "$OUT/batched.log"
+batches=$(sed -n 's/.* \([0-9]*\) batch(es) of <= \([0-9]*\) images.*/\1 \2/p' "$OUT/batched.log")
+check "batched: more than one solve, each of <= 8 images ($batches)" \
+  "${batches% *} >= 2 and ${batches#* } <= 8"
+errors "$OUT/batched.json" >"$OUT/batched.errors.json"
+for name in $BLURRED; do
+  st=$(json "$OUT/batched.errors.json" "j['$name']['status']")
+  deg=$(json "$OUT/batched.errors.json" "j['$name']['deg']")
+  m=$(json "$OUT/batched.errors.json" "j['$name']['m']")
+  echo "$name in batches: $st, $deg deg, $m m"
+  check "$name refined in batches to $deg <= 0.2 deg, $m <= 0.03 m" \
+    "'$st' == 'refined' and $deg <= 0.2 and $m <= 0.03"
+done
+"$L" eval "$B" "$OUT/batched.ply" --report "$OUT/batched.json" >"$OUT/batched.eval.json"
+e2=$(json "$OUT/batched.eval.json" "j['color_error']['overall']")
+echo "color error in batches: $e2 (one solve $e1)"
+check "batched color error $e2 within 2 % of one solve's $e1" "$e2 <= 1.02 * $e1"

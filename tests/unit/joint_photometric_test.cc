@@ -103,37 +103,31 @@ bool SamePose(const Rigid3d& a, const Rigid3d& b) {
          std::memcmp(a.translation.data(), b.translation.data(), 24) == 0;
 }
 
-TEST_F(JointStage, AlignsImagesKeptCoarseToTheirRefinedNeighbours) {
-  ColorizeOptions options;
-  options.threads = 2;
-  FirstPass pass;
-  const std::set<size_t> lone = {3, 7};
-  // 4 degrees and 15 cm: past where the images' colors overlap at all.
-  RunFirstPass(dir_->path() + "/bundle", lone, Eigen::Vector3d(0.6, -0.64, 0.48) * (4 * M_PI / 180),
-               Eigen::Vector3d(0.1, 0.05, -0.1), options, &pass);
-  const std::vector<ImageResult> before = pass.results;
-  for (size_t i : lone) ASSERT_GT(RotationErrorDeg(pass, i), 3.9);
-
-  const JointStageResult stage = RunStage(&pass, options);
+// The two lone frames end near the reference, the refined ones keep their
+// poses bit for bit.
+void ExpectLoneFramesAligned(const FirstPass& pass, const std::vector<ImageResult>& before,
+                             const std::set<size_t>& lone, const JointStageResult& stage,
+                             const ColorizeOptions& options) {
   ASSERT_TRUE(stage.ran) << stage.skipped;
   EXPECT_EQ(std::set<size_t>(stage.moved.begin(), stage.moved.end()), lone);
+  int holding = 0;
   for (size_t i = 0; i < pass.results.size(); ++i) {
     const ImageResult& r = pass.results[i];
-    ASSERT_TRUE(r.joint_attempted) << i;
     if (lone.count(i)) {
+      ASSERT_TRUE(r.joint_attempted) << i;
       const double rot = RotationErrorDeg(pass, i);
       const double trans = (r.world_from_camera.translation -
                             pass.reference.at(pass.bundle.images[i].name).translation)
                                .norm();
       std::printf(
           "joint: image %zu from 4.0 deg to %.3f deg, %.3f m (moved %.2f deg %.3f m); residual "
-          "%.2f -> %.2f, correlation %.3f\n",
+          "%.2f -> %.2f, correlation %.3f; %d batches of <= %zu images\n",
           i, rot, trans, r.joint.moved_deg, r.joint.moved_m, r.joint.residual_before,
-          r.joint.residual_after, r.joint.correlation);
+          r.joint.residual_after, r.joint.correlation, stage.batches, stage.max_batch_images);
       EXPECT_TRUE(r.joint.accepted) << i << ": " << r.joint.reason;
       EXPECT_EQ(r.status, "refined");
       EXPECT_NE(r.message.find("joint photometric"), std::string::npos) << r.message;
-      // Measured 0.01-0.04 deg and <= 1 cm (synthetic street, 5 deg starts).
+      // Measured 0.01-0.11 deg and <= 1.4 cm (synthetic street, 4 deg starts).
       EXPECT_LT(rot, 0.15) << i;
       EXPECT_LT(trans, 0.03) << i;
       EXPECT_LT(r.joint.residual_after, 0.8 * r.joint.residual_before) << i;
@@ -142,17 +136,56 @@ TEST_F(JointStage, AlignsImagesKeptCoarseToTheirRefinedNeighbours) {
       // Reliable as the images it was aligned to, not as a rejected one.
       EXPECT_LT(r.reprojection_error_px, options.rejected_reprojection_px);
     } else {
-      EXPECT_FALSE(r.joint.accepted) << i;
+      // A refined frame takes part only as a neighbour of a moving one.
+      holding += r.joint_attempted;
+      EXPECT_FALSE(r.joint_attempted && r.joint.accepted) << i;
       EXPECT_TRUE(SamePose(r.world_from_camera, before[i].world_from_camera)) << i;
       EXPECT_EQ(r.status, "refined");
     }
   }
+  EXPECT_GE(holding, 2);
+}
+
+// 4 degrees and 15 cm: past where the images' colors overlap at all.
+const Eigen::Vector3d kLoneRotvec = Eigen::Vector3d(0.6, -0.64, 0.48) * (4 * M_PI / 180);
+const Eigen::Vector3d kLoneShift(0.1, 0.05, -0.1);
+
+TEST_F(JointStage, AlignsImagesKeptCoarseToTheirRefinedNeighbours) {
+  ColorizeOptions options;
+  options.threads = 2;
+  FirstPass pass;
+  const std::set<size_t> lone = {3, 7};
+  RunFirstPass(dir_->path() + "/bundle", lone, kLoneRotvec, kLoneShift, options, &pass);
+  const std::vector<ImageResult> before = pass.results;
+  for (size_t i : lone) ASSERT_GT(RotationErrorDeg(pass, i), 3.9);
+
+  const JointStageResult stage = RunStage(&pass, options);
+  EXPECT_EQ(stage.batches, 1);
+  // Only the lone frames and the frames they overlap are read.
+  EXPECT_LT(stage.max_batch_images, pass.results.size());
+  ExpectLoneFramesAligned(pass, before, lone, stage, options);
   // The outcome survives a job result's JSON round trip (the spill files).
   const ImageResult back = ImageResultFromJson(ImageResultToJson(pass.results[3]), "test");
   ASSERT_TRUE(back.joint_attempted);
   EXPECT_EQ(back.joint.accepted, pass.results[3].joint.accepted);
   EXPECT_EQ(back.joint.residual_after, pass.results[3].joint.residual_after);
   EXPECT_TRUE(SamePose(back.joint.world_from_camera, pass.results[3].joint.world_from_camera));
+}
+
+// A session larger than the image cap is solved in batches, each holding at
+// most joint_max_images grays, to the same result.
+TEST_F(JointStage, SolvesInBatchesUnderTheImageCap) {
+  ColorizeOptions options;
+  options.threads = 2;
+  options.joint_max_images = 4;
+  FirstPass pass;
+  const std::set<size_t> lone = {3, 7};
+  RunFirstPass(dir_->path() + "/bundle", lone, kLoneRotvec, kLoneShift, options, &pass);
+  const std::vector<ImageResult> before = pass.results;
+  const JointStageResult stage = RunStage(&pass, options);
+  EXPECT_GE(stage.batches, 2);
+  EXPECT_LE(stage.max_batch_images, 4u);
+  ExpectLoneFramesAligned(pass, before, lone, stage, options);
 }
 
 TEST_F(JointStage, RefusesAnImageOfSomethingElse) {
