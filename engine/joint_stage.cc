@@ -103,21 +103,29 @@ JointStageResult RunJointStage(const std::vector<BundleImage>& entries,
     stage.skipped = "fewer than two images with candidates";
     return stage;
   }
-  std::vector<char> is_moving(results->size(), 0);
-  std::vector<size_t> moving;
-  for (size_t i : taking)
-    if (jo.move_refined || (*results)[i].status != "refined") is_moving[i] = 1, moving.push_back(i);
-  if (moving.empty()) {
+  size_t refined = 0;
+  for (size_t i : taking) refined += (*results)[i].status == "refined";
+  if (refined == taking.size() && !jo.move_refined) {
     stage.skipped = "every image was refined by its own alignment";
     return stage;
   }
+  // Every image moves with every other in one solve, which cannot be split:
+  // asked for, or when too few images were refined on their own to trust
+  // them (and the session fits in one solve).
   const size_t cap = static_cast<size_t>(options.joint_max_images);
-  if (jo.move_refined && taking.size() > cap) {
-    // Every image moves with every other: one solve, which cannot be split.
+  const bool few_refined =
+      static_cast<double>(refined) < jo.hold_refined_fraction * static_cast<double>(taking.size());
+  const bool all_move = jo.move_refined || (few_refined && taking.size() <= cap);
+  if (all_move && taking.size() > cap) {
     stage.skipped = std::to_string(taking.size()) + " images move together, more than " +
                     "joint_max_images (" + std::to_string(cap) + ")";
     return stage;
   }
+  stage.all_moved = all_move;
+  std::vector<char> is_moving(results->size(), 0);
+  std::vector<size_t> moving;
+  for (size_t i : taking)
+    if (all_move || (*results)[i].status != "refined") is_moving[i] = 1, moving.push_back(i);
 
   // A hash sample of the points, the same for every image, about
   // samples_per_image of the median image's candidates; candidates at depth
@@ -175,134 +183,148 @@ JointStageResult RunJointStage(const std::vector<BundleImage>& entries,
   shared.begin.push_back(static_cast<uint32_t>(shared.image.size()));
   sampled = {};
 
-  // Each moving image's neighbours, with the number of points they share
-  // (the holding ones only: a moving image is never fitted to another).
-  std::vector<int> moving_slot(results->size(), -1);
-  for (size_t k = 0; k < moving.size(); ++k) moving_slot[moving[k]] = static_cast<int>(k);
-  std::vector<std::map<size_t, int>> shared_with(moving.size());
-  for (size_t p = 0; p < shared.size(); ++p)
-    for (uint32_t a = shared.begin[p]; a < shared.begin[p + 1]; ++a) {
-      const int slot = moving_slot[shared.image[a]];
-      if (slot < 0) continue;
-      for (uint32_t b = shared.begin[p]; b < shared.begin[p + 1]; ++b)
-        if (b != a && (jo.move_refined || !is_moving[shared.image[b]]))
-          ++shared_with[slot][shared.image[b]];
-    }
-  std::vector<std::vector<std::pair<size_t, int>>> neighbours(moving.size());
-  for (size_t k = 0; k < moving.size(); ++k)
-    neighbours[k].assign(shared_with[k].begin(), shared_with[k].end());
-  shared_with.clear();
-
   JointPhotometricOptions solve_options = jo;
   solve_options.threads = ResolveThreads(options.threads);
-  // Sweeps: an image accepted in one batch holds in the batches after it; a
-  // moving image refused before one of its neighbours was accepted is tried
-  // again in the next sweep (as the solver's rounds do within one batch).
   std::vector<char> accepted(results->size(), 0);
-  std::vector<size_t> pending = moving;
-  for (int sweep = 0; sweep < std::max(1, jo.rounds) && !pending.empty(); ++sweep) {
-    std::vector<std::vector<std::pair<size_t, int>>> pending_neighbours;
-    for (size_t i : pending) pending_neighbours.push_back(neighbours[moving_slot[i]]);
-    const std::vector<Batch> batches = MakeBatches(pending, pending_neighbours, cap);
-    std::vector<char> accepted_this_sweep(results->size(), 0);
-    for (const Batch& batch : batches) {
-      // Local indices; a moving image of another batch that is still coarse
-      // takes no part (its pose is only a guess), one accepted earlier holds.
-      std::vector<int> local(results->size(), -1);
-      std::vector<size_t> global;
-      std::vector<char> in_batch(results->size(), 0);
-      for (size_t i : batch.moving) in_batch[i] = 1;
-      for (size_t i : batch.images) {
-        const bool holds = !jo.move_refined && (*results)[i].status == "refined";
-        if (!in_batch[i] && !holds) continue;
-        local[i] = static_cast<int>(global.size());
-        global.push_back(i);
+  // One pass of the step: the `moving` images move, those `holding` lend
+  // their colors and keep their poses (all_move: every image in one solve).
+  auto run_pass = [&](const std::vector<size_t>& moving, const std::vector<char>& holding,
+                      bool all_move) {
+    solve_options.move_refined = all_move;
+    // Each moving image's neighbours, with the number of points they share
+    // (the holding ones only: a moving image is never fitted to another).
+    std::vector<int> moving_slot(results->size(), -1);
+    for (size_t k = 0; k < moving.size(); ++k) moving_slot[moving[k]] = static_cast<int>(k);
+    std::vector<std::map<size_t, int>> shared_with(moving.size());
+    for (size_t p = 0; p < shared.size(); ++p)
+      for (uint32_t a = shared.begin[p]; a < shared.begin[p + 1]; ++a) {
+        const int slot = moving_slot[shared.image[a]];
+        if (slot < 0) continue;
+        for (uint32_t b = shared.begin[p]; b < shared.begin[p + 1]; ++b)
+          if (b != a && (all_move || holding[shared.image[b]]))
+            ++shared_with[slot][shared.image[b]];
       }
-      std::vector<JointImage> images(global.size());
-      std::vector<cv::Mat> grays(global.size());
-      for (size_t l = 0; l < global.size(); ++l) {
-        const size_t i = global[l];
-        const ImageResult& r = (*results)[i];
-        images[l].camera = &cameras.at(entries[i].camera);
-        images[l].world_from_camera = r.world_from_camera;
-        images[l].refined = r.status == "refined";
-        grays[l] = cv::imread(entries[i].path, cv::IMREAD_GRAYSCALE);
-        LIMNER_CHECK(!grays[l].empty(),
-                     entries[i].path << ": cannot decode image for the joint stage");
-        images[l].gray = ImageView{grays[l].data, grays[l].cols, grays[l].rows, grays[l].step};
-      }
-      std::vector<Eigen::Vector3d> points;
-      std::vector<JointObservation> observations;
-      for (size_t p = 0; p < shared.size(); ++p) {
-        bool mine = false;
-        for (uint32_t a = shared.begin[p]; a < shared.begin[p + 1]; ++a)
-          mine |= in_batch[shared.image[a]] != 0;
-        if (!mine) continue;
-        const uint32_t index = static_cast<uint32_t>(points.size());
-        size_t kept = 0;
-        for (uint32_t a = shared.begin[p]; a < shared.begin[p + 1]; ++a)
-          if (local[shared.image[a]] >= 0)
-            observations.push_back({index, static_cast<uint16_t>(local[shared.image[a]])}), ++kept;
-        if (kept >= 2)
-          points.push_back(shared.position[p]);
-        else
-          observations.resize(observations.size() - kept);
-      }
-      const JointResult solved = SolveJointPhotometric(images, points, observations, solve_options);
-      stage.ran = true;
-      ++stage.batches;
-      stage.max_batch_images = std::max(stage.max_batch_images, global.size());
-      stage.points += solved.points;
-      stage.observations += solved.observations;
-      stage.rounds = std::max(stage.rounds, solved.rounds);
-      stage.iterations += solved.iterations;
+    std::vector<std::vector<std::pair<size_t, int>>> neighbours(moving.size());
+    for (size_t k = 0; k < moving.size(); ++k)
+      neighbours[k].assign(shared_with[k].begin(), shared_with[k].end());
+    shared_with.clear();
+    // Sweeps: an image accepted in one batch holds in the batches after it; a
+    // moving image refused before one of its neighbours was accepted is tried
+    // again in the next sweep (as the solver's rounds do within one batch).
+    std::vector<size_t> pending = moving;
+    for (int sweep = 0; sweep < std::max(1, jo.rounds) && !pending.empty(); ++sweep) {
+      std::vector<std::vector<std::pair<size_t, int>>> pending_neighbours;
+      for (size_t i : pending) pending_neighbours.push_back(neighbours[moving_slot[i]]);
+      const std::vector<Batch> batches = MakeBatches(pending, pending_neighbours, cap);
+      std::vector<char> accepted_this_sweep(results->size(), 0);
+      for (const Batch& batch : batches) {
+        // Local indices; a moving image of another batch that is still coarse
+        // takes no part (its pose is only a guess), one accepted earlier holds.
+        std::vector<int> local(results->size(), -1);
+        std::vector<size_t> global;
+        std::vector<char> in_batch(results->size(), 0);
+        for (size_t i : batch.moving) in_batch[i] = 1;
+        for (size_t i : batch.images) {
+          if (!in_batch[i] && !(holding[i] || accepted[i])) continue;
+          local[i] = static_cast<int>(global.size());
+          global.push_back(i);
+        }
+        std::vector<JointImage> images(global.size());
+        std::vector<cv::Mat> grays(global.size());
+        for (size_t l = 0; l < global.size(); ++l) {
+          const size_t i = global[l];
+          const ImageResult& r = (*results)[i];
+          images[l].camera = &cameras.at(entries[i].camera);
+          images[l].world_from_camera = r.world_from_camera;
+          images[l].refined = !in_batch[i] || (all_move && r.status == "refined");
+          grays[l] = cv::imread(entries[i].path, cv::IMREAD_GRAYSCALE);
+          LIMNER_CHECK(!grays[l].empty(),
+                       entries[i].path << ": cannot decode image for the joint stage");
+          images[l].gray = ImageView{grays[l].data, grays[l].cols, grays[l].rows, grays[l].step};
+        }
+        std::vector<Eigen::Vector3d> points;
+        std::vector<JointObservation> observations;
+        for (size_t p = 0; p < shared.size(); ++p) {
+          bool mine = false;
+          for (uint32_t a = shared.begin[p]; a < shared.begin[p + 1]; ++a)
+            mine |= in_batch[shared.image[a]] != 0;
+          if (!mine) continue;
+          const uint32_t index = static_cast<uint32_t>(points.size());
+          size_t kept = 0;
+          for (uint32_t a = shared.begin[p]; a < shared.begin[p + 1]; ++a)
+            if (local[shared.image[a]] >= 0)
+              observations.push_back({index, static_cast<uint16_t>(local[shared.image[a]])}),
+                  ++kept;
+          if (kept >= 2)
+            points.push_back(shared.position[p]);
+          else
+            observations.resize(observations.size() - kept);
+        }
+        const JointResult solved =
+            SolveJointPhotometric(images, points, observations, solve_options);
+        stage.ran = true;
+        ++stage.batches;
+        stage.max_batch_images = std::max(stage.max_batch_images, global.size());
+        stage.points += solved.points;
+        stage.observations += solved.observations;
+        stage.rounds = std::max(stage.rounds, solved.rounds);
+        stage.iterations += solved.iterations;
 
-      // A coarse image the step aligned is as reliable as the refined images
-      // it was aligned to: it takes their median reprojection error.
-      std::vector<double> refined_px;
-      for (size_t l = 0; l < global.size(); ++l)
-        if (images[l].refined && solved.images[l].joined)
-          refined_px.push_back((*results)[global[l]].reprojection_error_px);
-      const double neighbours_px =
-          refined_px.empty() ? options.prior_reprojection_px : Median(refined_px);
-      for (size_t l = 0; l < global.size(); ++l) {
-        const size_t i = global[l];
-        ImageResult& r = (*results)[i];
-        const JointImageOutcome& outcome = solved.images[l];
-        if (!in_batch[i]) {
-          // A holding image lends its colors to several batches: report the
-          // one it shared most points in.
-          if (!r.joint_attempted || outcome.shared_points > r.joint.shared_points)
-            r.joint = outcome;
+        // A coarse image the step aligned is as reliable as the refined images
+        // it was aligned to: it takes their median reprojection error.
+        std::vector<double> refined_px;
+        for (size_t l = 0; l < global.size(); ++l)
+          if (images[l].refined && solved.images[l].joined)
+            refined_px.push_back((*results)[global[l]].reprojection_error_px);
+        const double neighbours_px =
+            refined_px.empty() ? options.prior_reprojection_px : Median(refined_px);
+        for (size_t l = 0; l < global.size(); ++l) {
+          const size_t i = global[l];
+          ImageResult& r = (*results)[i];
+          const JointImageOutcome& outcome = solved.images[l];
+          if (!in_batch[i]) {
+            // A holding image lends its colors to several batches: report the
+            // one it shared most points in.
+            if (!r.joint_attempted || outcome.shared_points > r.joint.shared_points)
+              r.joint = outcome;
+            r.joint_attempted = true;
+            continue;
+          }
           r.joint_attempted = true;
-          continue;
+          r.joint = outcome;
+          if (!outcome.accepted) continue;
+          r.world_from_camera = outcome.world_from_camera;
+          if (r.status != "refined") {
+            r.status = "refined";
+            r.message = "aligned by the joint photometric step (own alignment: " + r.message + ")";
+            r.reprojection_error_px = neighbours_px;
+          }
+          accepted[i] = accepted_this_sweep[i] = 1;
         }
-        r.joint_attempted = true;
-        r.joint = outcome;
-        if (!outcome.accepted) continue;
-        r.world_from_camera = outcome.world_from_camera;
-        if (r.status != "refined") {
-          r.status = "refined";
-          r.message = "aligned by the joint photometric step (own alignment: " + r.message + ")";
-          r.reprojection_error_px = neighbours_px;
-        }
-        accepted[i] = accepted_this_sweep[i] = 1;
       }
+      // Retry the refused images one of whose neighbours was accepted in a
+      // batch after theirs (or in a later round of their own).
+      std::vector<size_t> retry;
+      if (!all_move && batches.size() > 1)
+        for (size_t i : pending) {
+          if (accepted[i]) continue;
+          bool fresh = false;
+          for (const auto& [image, count] : neighbours[moving_slot[i]])
+            fresh |= accepted_this_sweep[image] != 0;
+          if (fresh) retry.push_back(i);
+        }
+      pending = std::move(retry);
     }
-    // Retry the refused images one of whose neighbours was accepted in a
-    // batch after theirs (or in a later round of their own).
-    std::vector<size_t> retry;
-    if (!jo.move_refined && batches.size() > 1)
-      for (size_t i : pending) {
-        if (accepted[i]) continue;
-        bool fresh = false;
-        for (const auto& [image, count] : neighbours[moving_slot[i]])
-          fresh |= accepted_this_sweep[image] != 0;
-        if (fresh) retry.push_back(i);
-      }
-    pending = std::move(retry);
-  }
-  for (size_t i : moving)
+  };
+
+  // Every image moving, or the coarse ones against those refined on their
+  // own. (A second pass placing the frames an all-moving one refused against
+  // those it placed was tried: on the synthetic street without intensity it
+  // placed 3 more frames 0.6-0.7 deg off, one of them worse than its start.)
+  std::vector<char> holding(results->size(), 0);
+  for (size_t i : taking) holding[i] = !is_moving[i];
+  run_pass(moving, holding, all_move);
+  for (size_t i : taking)
     if (accepted[i]) stage.moved.push_back(i);
   return stage;
 }

@@ -35,14 +35,20 @@ struct JointStageResult {
   // images (the moving ones and the images they share points with).
   int batches = 0;
   size_t max_batch_images = 0;
+  // Every image moved (joint.move_refined, or fewer than
+  // joint.hold_refined_fraction of them refined on their own); otherwise the
+  // refined images held and the others moved against their colors.
+  bool all_moved = false;
 };
 
 // Runs the step over results (the image jobs' outcomes, one per entry): the
-// images kept coarse move against the refined images they share points with
-// (every image moves with `joint.move_refined`), in batches of at most
-// options.joint_max_images images. Updates each taking part's result->joint, and for a moved image
-// its pose, status (a coarse image the step aligned becomes "refined") and reprojection error. The
-// moved images' candidates are stale afterwards: recolor them with RecolorImageJob.
+// images kept coarse move against the refined images they share points with,
+// in batches of at most options.joint_max_images images; every image moves,
+// in one solve, with `joint.move_refined` or when fewer than
+// `joint.hold_refined_fraction` of them were refined on their own. Updates each taking part's
+// result->joint, and for a moved image its pose, status (a coarse image the step aligned becomes
+// "refined") and reprojection error. The moved images' candidates are stale afterwards: recolor
+// them with RecolorImageJob.
 JointStageResult RunJointStage(const std::vector<BundleImage>& entries,
                                const std::map<std::string, Camera>& cameras,
                                const CandidateStream& candidates, const ColorizeOptions& options,

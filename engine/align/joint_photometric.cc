@@ -34,6 +34,9 @@ void JointPhotometricOptions::Validate() const {
   LIMNER_CHECK(min_correlation >= -1 && min_correlation <= 1,
                "joint: min_correlation must be in [-1, 1]");
   LIMNER_CHECK(threads >= 1, "joint: threads must be >= 1");
+  LIMNER_CHECK(min_neighbours >= 1, "joint: min_neighbours must be >= 1");
+  LIMNER_CHECK(hold_refined_fraction >= 0 && hold_refined_fraction <= 1,
+               "joint: hold_refined_fraction must be in [0, 1], got " << hold_refined_fraction);
 }
 
 namespace {
@@ -241,15 +244,19 @@ JointResult SolveRound(const std::vector<JointImage>& images,
     for (size_t i = 0; i < n_images; ++i) {
       JointImageOutcome& out = result.images[i];
       out.shared_points = shared[i];
+      const bool holds = !options.move_refined && images[i].refined;
       if (images[i].gray.data == nullptr)
         out.reason =
             "no gray given (the stage reads only images that share a point with a moving one)";
-      else if (shared[i] < options.min_shared_points)
+      else if (shared[i] < (holds ? 1 : options.min_shared_points))
+        // A moving image needs that many to be fitted; a holding one lends
+        // whatever it shares (the neighbour count guards the moving ones).
         out.reason = "shares " + std::to_string(shared[i]) + " points with other images (needs " +
                      std::to_string(options.min_shared_points) + ")";
-      else if ((options.move_refined || !images[i].refined) &&
-               with_refined[i] < options.min_shared_points / 3)
-        // A moving image needs anchors; a holding one is an anchor.
+      else if (!holds && !options.move_refined && with_refined[i] < options.min_shared_points / 3)
+        // A moving image needs anchors; a holding one is an anchor. When
+        // every image moves, the shared points themselves hold them (two
+        // views of fixed 3D points agree in color only near their poses).
         out.reason = "shares too few points with refined images";
       else
         joined[i] = 1;
@@ -607,6 +614,9 @@ JointResult SolveRound(const std::vector<JointImage>& images,
     out.moved_px = Median(std::move(d));
     if (out.moved_deg > options.max_move_deg || out.moved_m > options.max_move_m) {
       out.reason = "moved beyond the bounds";
+    } else if (out.neighbours < options.min_neighbours) {
+      out.reason = "agrees with " + std::to_string(out.neighbours) + " other image(s) (needs " +
+                   std::to_string(options.min_neighbours) + ")";
     } else if (!(after[i] <= (1 - options.min_residual_gain) * before[i])) {
       out.reason = "photometric residual did not drop enough";
     } else if (!(rho[i] >= options.min_correlation)) {

@@ -58,6 +58,13 @@ struct JointPhotometricOptions {
   // 0.5-1.1 deg off (a map without intensity) 0.915-0.968, an image of
   // another place 0.40. Refusing is the safe failure: the frame stays coarse.
   double min_correlation = 0.97;
+  // ... and only if it shares >= 20 points with this many other images in
+  // the solve (the holding ones, unless every image moves): the colors of
+  // one view pin a pose only along their overlap. Measured on the synthetic
+  // street without intensity: frames placed with 3-15 such neighbours ended
+  // 0.01-0.22 deg off, one with 2 at 0.71 deg, one with 1 at 1.26 deg; on
+  // the small test street a frame with 2 ends 0.05 deg off.
+  int min_neighbours = 2;
   // Rounds (without move_refined): the images accepted in one round hold
   // in the next, so chains of overlapping coarse images are reached.
   int rounds = 3;
@@ -70,6 +77,15 @@ struct JointPhotometricOptions {
   // them all kept the median rotation error where it was (0.031 deg) and
   // doubled the stage's time, so by default they hold.
   bool move_refined = false;
+  // Images refined on their own hold only while at least this fraction of
+  // the session's images (with candidates) were. Below it the failure is
+  // the session's (a map without intensity, say), the few accepted
+  // alignments are suspect too, and every image moves as with move_refined.
+  // Measured on the synthetic street with intensity stripped (3 of 40
+  // refined on their own, two of them 0.5 deg / 28 cm and 1.1 deg off):
+  // holding them, 18 frames were placed at 0.14-0.62 deg and the color error
+  // went 25.5 -> 24.7; moving all, 33 at 0.01-0.22 deg and 25.5 -> 11.9.
+  double hold_refined_fraction = 0.5;
   int max_iterations = 30;  // per level
   int threads = 1;
   void Validate() const;

@@ -296,7 +296,7 @@ SynthSummary WriteSynthBundle(const std::string& out_dir, const SynthOptions& o)
 
   // Map and ground-truth colors, streamed in time order.
   {
-    PlyMapWriter map((root / "map.ply").string(), plan.returns, /*has_intensity=*/true,
+    PlyMapWriter map((root / "map.ply").string(), plan.returns, /*has_intensity=*/o.intensity,
                      /*has_timestamp=*/true);
     ColorsPlyWriter colors((root / "ground_truth" / "colors.ply").string(), plan.returns);
     const VisibilityCounter visibility(scene, camera, reference_poses);

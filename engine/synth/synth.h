@@ -32,6 +32,9 @@ struct SynthOptions {
   int underexposed_images = 0;
   double underexposed_gain = 0.15;
   double range_noise_m = 0.01;  // LiDAR range noise (1 sigma)
+  // false: map.ply carries no intensity (maps from scanners or SLAM exports
+  // without it), so the alignment has only the scene's depth edges.
+  bool intensity = true;
   // Samples per LiDAR return (lidar_sim.h): > 1 makes big maps fast (the
   // ray casting, not the points, costs the time). Jittered samples share
   // their return's visible-image count in colors.ply.

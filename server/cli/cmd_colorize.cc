@@ -235,6 +235,7 @@ void RunColorize(const ColorizeArgs& args) {
         " shared points, " + std::to_string(joint.stage.moved.size()) + " images moved (" +
         std::to_string(joint.recolored) + " recolored, " + std::to_string(joint.reused) +
         " resumed) in " + std::to_string(static_cast<int>(joint.ms / 1000)) + " s, " +
+        (joint.stage.all_moved ? "every image moving, " : "") +
         std::to_string(joint.stage.batches) +
         " batch(es) of <= " + std::to_string(joint.stage.max_batch_images) + " images, " +
         std::to_string(joint.stage.rounds) + " rounds, " + std::to_string(joint.stage.iterations) +

@@ -30,6 +30,9 @@ void AddSynthCommand(CLI::App& app) {
   cmd->add_option("--motion-blur-images", o->motion_blur_images,
                   "images smeared by motion blur (spread evenly; few edges survive)");
   cmd->add_option("--motion-blur-px", o->motion_blur_px, "length of that blur in pixels");
+  cmd->add_flag_callback(
+      "--no-intensity", [o] { o->intensity = false; },
+      "write map.ply without LiDAR intensity (depth edges only for the alignment)");
   cmd->add_option("--underexposed-images", o->underexposed_images,
                   "images left underexposed (spread evenly; little contrast survives)");
   cmd->add_option("--underexposed-gain", o->underexposed_gain,

@@ -31,32 +31,7 @@ for r in nojoint joint; do
 done
 
 # Per-image rotation / translation error against the reference, as JSON.
-errors() {
-  python3 - "$B" "$1" <<'PY'
-import json, math, sys
-bundle, report = sys.argv[1], sys.argv[2]
-ref = {}
-for line in open(f"{bundle}/ground_truth/reference_poses.txt"):
-    if line.strip() and not line.startswith("#"):
-        f = line.split()
-        ref[f[0]] = [float(v) for v in f[1:]]
-def rot(q):
-    x, y, z, w = q
-    return [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]
-out = {}
-for im in json.load(open(report))["images"]:
-    T, g = im["T_world_camera"], ref[im["name"]]
-    A = [[T[4 * r + c] for c in range(3)] for r in range(3)]
-    R = rot(g[3:])
-    tr = sum(R[k][i] * A[k][i] for i in range(3) for k in range(3))
-    deg = math.degrees(math.acos(max(-1.0, min(1.0, (tr - 1) / 2))))
-    out[im["name"]] = {"status": im["status"], "deg": deg,
-                       "m": math.dist([T[3], T[7], T[11]], g[:3]), "T": T}
-print(json.dumps(out))
-PY
-}
+errors() { python3 "$(dirname "$0")/pose_errors.py" "$B" "$1"; }
 errors "$OUT/nojoint.json" >"$OUT/nojoint.errors.json"
 errors "$OUT/joint.json" >"$OUT/joint.errors.json"
 BLURRED=$(tr '\n' ' ' <"$B/ground_truth/underexposed.txt")

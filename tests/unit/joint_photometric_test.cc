@@ -177,14 +177,14 @@ TEST_F(JointStage, AlignsImagesKeptCoarseToTheirRefinedNeighbours) {
 TEST_F(JointStage, SolvesInBatchesUnderTheImageCap) {
   ColorizeOptions options;
   options.threads = 2;
-  options.joint_max_images = 4;
+  options.joint_max_images = 5;
   FirstPass pass;
   const std::set<size_t> lone = {3, 7};
   RunFirstPass(dir_->path() + "/bundle", lone, kLoneRotvec, kLoneShift, options, &pass);
   const std::vector<ImageResult> before = pass.results;
   const JointStageResult stage = RunStage(&pass, options);
   EXPECT_GE(stage.batches, 2);
-  EXPECT_LE(stage.max_batch_images, 4u);
+  EXPECT_LE(stage.max_batch_images, 5u);
   ExpectLoneFramesAligned(pass, before, lone, stage, options);
 }
 
