@@ -11,13 +11,11 @@
 namespace limner {
 namespace {
 
-// One sampled (point, image) pair and the point's position, recovered from
-// the candidate's pixel and range at the pose that produced it (that pose
-// projected the map point there, so the position is the map's, whatever the
-// pose's error).
-struct SampledObservation {
+// A sampled point's position, recovered from a candidate's pixel and range
+// at the pose that produced it (that pose projected the map point there, so
+// the position is the map's, whatever the pose's error).
+struct PointPosition {
   uint32_t point;
-  uint32_t image;
   Eigen::Vector3d position;
 };
 
@@ -131,124 +129,147 @@ JointStageResult RunJointStage(const std::vector<BundleImage>& entries,
   // samples_per_image of the median image's candidates; candidates at depth
   // edges or the border are left out (their color is the least certain).
   // Only the points a moving image samples say anything about a moving
-  // pose: they are found first, then every image's observations of them.
+  // pose: the moving images' candidates give them (and their positions),
+  // then the other images' candidates say who else sees them.
   const double fraction =
       std::min(1.0, static_cast<double>(jo.samples_per_image) / std::max(1.0, Median(counts)));
   auto sampled_candidate = [&](const Candidate& c) {
     return c.flags == 0 && SampledPoint(c.point ^ 0x5bd1e995u, fraction);
   };
-  std::vector<uint32_t> wanted;
-  for (size_t i : moving)
-    candidates(i, [&](const CandidateList& chunk) {
-      for (const Candidate& c : chunk)
-        if (sampled_candidate(c)) wanted.push_back(c.point);
-    });
-  std::sort(wanted.begin(), wanted.end());
-  wanted.erase(std::unique(wanted.begin(), wanted.end()), wanted.end());
-  std::vector<SampledObservation> sampled;
-  for (size_t i : taking) {
-    const ImageResult& r = (*results)[i];
+  std::vector<PointPosition> wanted;
+  std::vector<std::pair<uint32_t, uint32_t>> seen;  // (point, image)
+  for (size_t i : moving) {
     const Camera& camera = cameras.at(entries[i].camera);
+    const Rigid3d& pose = (*results)[i].world_from_camera;
     candidates(i, [&](const CandidateList& chunk) {
       for (const Candidate& c : chunk) {
-        if (!sampled_candidate(c) || !std::binary_search(wanted.begin(), wanted.end(), c.point))
-          continue;
+        if (!sampled_candidate(c)) continue;
         const Eigen::Vector3d ray = camera.PixelToRay(Eigen::Vector2d(c.u, c.v)).normalized();
-        sampled.push_back({c.point, static_cast<uint32_t>(i),
-                           r.world_from_camera * (ray * static_cast<double>(c.range_m))});
+        wanted.push_back({c.point, pose * (ray * static_cast<double>(c.range_m))});
+        seen.emplace_back(c.point, static_cast<uint32_t>(i));
       }
     });
   }
-  wanted = {};
-  std::sort(sampled.begin(), sampled.end(),
-            [](const SampledObservation& a, const SampledObservation& b) {
-              return a.point != b.point ? a.point < b.point : a.image < b.image;
-            });
-  SharedPoints shared;
-  for (size_t b = 0; b < sampled.size();) {
-    size_t e = b;
-    while (e < sampled.size() && sampled[e].point == sampled[b].point) ++e;
-    size_t first = shared.image.size();
-    for (size_t k = b; k < e; ++k)
-      if (k == b || sampled[k].image != sampled[k - 1].image)
-        shared.image.push_back(sampled[k].image);
-    if (shared.image.size() - first >= 2) {
-      shared.begin.push_back(static_cast<uint32_t>(first));
-      shared.position.push_back(sampled[b].position);
-    } else {
-      shared.image.resize(first);
-    }
-    b = e;
+  auto by_point = [](const PointPosition& a, const PointPosition& b) { return a.point < b.point; };
+  std::stable_sort(wanted.begin(), wanted.end(), by_point);
+  wanted.erase(std::unique(wanted.begin(), wanted.end(),
+                           [](const PointPosition& a, const PointPosition& b) {
+                             return a.point == b.point;
+                           }),
+               wanted.end());
+  for (size_t i : taking) {
+    if (is_moving[i]) continue;
+    candidates(i, [&](const CandidateList& chunk) {
+      for (const Candidate& c : chunk)
+        if (sampled_candidate(c) &&
+            std::binary_search(wanted.begin(), wanted.end(), PointPosition{c.point, {}}, by_point))
+          seen.emplace_back(c.point, static_cast<uint32_t>(i));
+    });
   }
-  shared.begin.push_back(static_cast<uint32_t>(shared.image.size()));
-  sampled = {};
+  std::sort(seen.begin(), seen.end());
+  seen.erase(std::unique(seen.begin(), seen.end()), seen.end());
+  SharedPoints shared;
+  {
+    size_t w = 0;
+    for (size_t b = 0; b < seen.size();) {
+      size_t e = b;
+      while (e < seen.size() && seen[e].first == seen[b].first) ++e;
+      while (wanted[w].point < seen[b].first) ++w;  // every point seen has a position
+      if (e - b >= 2) {
+        shared.begin.push_back(static_cast<uint32_t>(shared.image.size()));
+        shared.position.push_back(wanted[w].position);
+        for (size_t k = b; k < e; ++k) shared.image.push_back(seen[k].second);
+      }
+      b = e;
+    }
+    shared.begin.push_back(static_cast<uint32_t>(shared.image.size()));
+  }
+  wanted = {};
+  seen = {};
+
+  // For each moving image: its shared points, and every image it shares
+  // points with, with how many.
+  std::vector<int> slot(results->size(), -1);
+  for (size_t k = 0; k < moving.size(); ++k) slot[moving[k]] = static_cast<int>(k);
+  std::vector<std::vector<uint32_t>> points_of(moving.size());
+  std::vector<std::map<size_t, int>> co_observers(moving.size());
+  for (size_t p = 0; p < shared.size(); ++p)
+    for (uint32_t a = shared.begin[p]; a < shared.begin[p + 1]; ++a) {
+      const int k = slot[shared.image[a]];
+      if (k < 0) continue;
+      points_of[k].push_back(static_cast<uint32_t>(p));
+      for (uint32_t b = shared.begin[p]; b < shared.begin[p + 1]; ++b)
+        if (b != a) ++co_observers[k][shared.image[b]];
+    }
 
   JointPhotometricOptions solve_options = jo;
   solve_options.threads = ResolveThreads(options.threads);
+  solve_options.move_refined = all_move;
+  // Which images lend their colors: those refined on their own (unless
+  // every image moves) and, in later batches, those the step placed.
   std::vector<char> accepted(results->size(), 0);
-  // One pass of the step: the `moving` images move, those `holding` lend
-  // their colors and keep their poses (all_move: every image in one solve).
-  auto run_pass = [&](const std::vector<size_t>& moving, const std::vector<char>& holding,
-                      bool all_move) {
-    solve_options.move_refined = all_move;
-    // Each moving image's neighbours, with the number of points they share
-    // (the holding ones only: a moving image is never fitted to another).
-    std::vector<int> moving_slot(results->size(), -1);
-    for (size_t k = 0; k < moving.size(); ++k) moving_slot[moving[k]] = static_cast<int>(k);
-    std::vector<std::map<size_t, int>> shared_with(moving.size());
-    for (size_t p = 0; p < shared.size(); ++p)
-      for (uint32_t a = shared.begin[p]; a < shared.begin[p + 1]; ++a) {
-        const int slot = moving_slot[shared.image[a]];
-        if (slot < 0) continue;
-        for (uint32_t b = shared.begin[p]; b < shared.begin[p + 1]; ++b)
-          if (b != a && (all_move || holding[shared.image[b]]))
-            ++shared_with[slot][shared.image[b]];
+  auto lends = [&](size_t i) {
+    return !all_move && (accepted[i] || (*results)[i].status == "refined");
+  };
+  std::vector<int> point_stamp(shared.size(), -1);
+  std::vector<int> batch_of(results->size(), -1);
+  int batch_id = 0;
+  // Sweeps: an image accepted in one batch holds in the batches after it; a
+  // moving image refused before a neighbour in another batch was accepted
+  // is tried again in the next sweep (as the solver's rounds do within one).
+  std::vector<size_t> pending = moving;
+  for (int sweep = 0; sweep < std::max(1, jo.rounds) && !pending.empty(); ++sweep) {
+    // A moving image is fitted to the images lending colors, never to
+    // another moving one (with all_move, to every image it overlaps).
+    std::vector<size_t> batched;
+    std::vector<std::vector<std::pair<size_t, int>>> anchors;
+    for (size_t i : pending) {
+      std::vector<std::pair<size_t, int>> a;
+      for (const auto& [j, count] : co_observers[slot[i]])
+        if (all_move || lends(j)) a.emplace_back(j, count);
+      if (a.empty()) {
+        // Nothing to align to (yet): its gray is not read.
+        ImageResult& r = (*results)[i];
+        r.joint_attempted = true;
+        r.joint = JointImageOutcome();
+        r.joint.reason = "shares no sampled point with an image that lends its colors";
+        continue;
       }
-    std::vector<std::vector<std::pair<size_t, int>>> neighbours(moving.size());
-    for (size_t k = 0; k < moving.size(); ++k)
-      neighbours[k].assign(shared_with[k].begin(), shared_with[k].end());
-    shared_with.clear();
-    // Sweeps: an image accepted in one batch holds in the batches after it; a
-    // moving image refused before one of its neighbours was accepted is tried
-    // again in the next sweep (as the solver's rounds do within one batch).
-    std::vector<size_t> pending = moving;
-    for (int sweep = 0; sweep < std::max(1, jo.rounds) && !pending.empty(); ++sweep) {
-      std::vector<std::vector<std::pair<size_t, int>>> pending_neighbours;
-      for (size_t i : pending) pending_neighbours.push_back(neighbours[moving_slot[i]]);
-      const std::vector<Batch> batches = MakeBatches(pending, pending_neighbours, cap);
-      std::vector<char> accepted_this_sweep(results->size(), 0);
-      for (const Batch& batch : batches) {
-        // Local indices; a moving image of another batch that is still coarse
-        // takes no part (its pose is only a guess), one accepted earlier holds.
-        std::vector<int> local(results->size(), -1);
-        std::vector<size_t> global;
-        std::vector<char> in_batch(results->size(), 0);
-        for (size_t i : batch.moving) in_batch[i] = 1;
-        for (size_t i : batch.images) {
-          if (!in_batch[i] && !(holding[i] || accepted[i])) continue;
-          local[i] = static_cast<int>(global.size());
-          global.push_back(i);
-        }
-        std::vector<JointImage> images(global.size());
-        std::vector<cv::Mat> grays(global.size());
-        for (size_t l = 0; l < global.size(); ++l) {
-          const size_t i = global[l];
-          const ImageResult& r = (*results)[i];
-          images[l].camera = &cameras.at(entries[i].camera);
-          images[l].world_from_camera = r.world_from_camera;
-          images[l].refined = !in_batch[i] || (all_move && r.status == "refined");
-          grays[l] = cv::imread(entries[i].path, cv::IMREAD_GRAYSCALE);
-          LIMNER_CHECK(!grays[l].empty(),
-                       entries[i].path << ": cannot decode image for the joint stage");
-          images[l].gray = ImageView{grays[l].data, grays[l].cols, grays[l].rows, grays[l].step};
-        }
-        std::vector<Eigen::Vector3d> points;
-        std::vector<JointObservation> observations;
-        for (size_t p = 0; p < shared.size(); ++p) {
-          bool mine = false;
-          for (uint32_t a = shared.begin[p]; a < shared.begin[p + 1]; ++a)
-            mine |= in_batch[shared.image[a]] != 0;
-          if (!mine) continue;
+      batched.push_back(i);
+      anchors.push_back(std::move(a));
+    }
+    std::vector<char> accepted_now(results->size(), 0);
+    ++stage.sweeps;
+    for (const Batch& batch : MakeBatches(batched, anchors, cap)) {
+      const int id = batch_id++;
+      std::vector<int> local(results->size(), -1);
+      std::vector<size_t> global;
+      for (size_t i : batch.moving) batch_of[i] = id;
+      for (size_t i : batch.images) {
+        if (batch_of[i] != id && !lends(i)) continue;
+        local[i] = static_cast<int>(global.size());
+        global.push_back(i);
+      }
+      std::vector<JointImage> images(global.size());
+      std::vector<cv::Mat> grays(global.size());
+      for (size_t l = 0; l < global.size(); ++l) {
+        const size_t i = global[l];
+        const ImageResult& r = (*results)[i];
+        images[l].camera = &cameras.at(entries[i].camera);
+        images[l].world_from_camera = r.world_from_camera;
+        images[l].refined = batch_of[i] != id || (all_move && r.status == "refined");
+        grays[l] = cv::imread(entries[i].path, cv::IMREAD_GRAYSCALE);
+        LIMNER_CHECK(!grays[l].empty(),
+                     entries[i].path << ": cannot decode image for the joint stage");
+        images[l].gray = ImageView{grays[l].data, grays[l].cols, grays[l].rows, grays[l].step};
+      }
+      // The batch's points: those its moving images see, each once.
+      std::vector<Eigen::Vector3d> points;
+      std::vector<JointObservation> observations;
+      for (size_t i : batch.moving)
+        for (uint32_t p : points_of[slot[i]]) {
+          if (point_stamp[p] == id) continue;
+          point_stamp[p] = id;
           const uint32_t index = static_cast<uint32_t>(points.size());
           size_t kept = 0;
           for (uint32_t a = shared.begin[p]; a < shared.begin[p + 1]; ++a)
@@ -260,70 +281,60 @@ JointStageResult RunJointStage(const std::vector<BundleImage>& entries,
           else
             observations.resize(observations.size() - kept);
         }
-        const JointResult solved =
-            SolveJointPhotometric(images, points, observations, solve_options);
-        stage.ran = true;
-        ++stage.batches;
-        stage.max_batch_images = std::max(stage.max_batch_images, global.size());
-        stage.points += solved.points;
-        stage.observations += solved.observations;
-        stage.rounds = std::max(stage.rounds, solved.rounds);
-        stage.iterations += solved.iterations;
+      const JointResult solved = SolveJointPhotometric(images, points, observations, solve_options);
+      stage.ran = true;
+      ++stage.batches;
+      stage.max_batch_images = std::max(stage.max_batch_images, global.size());
+      stage.points += solved.points;
+      stage.observations += solved.observations;
+      stage.rounds = std::max(stage.rounds, solved.rounds);
+      stage.iterations += solved.iterations;
 
-        // A coarse image the step aligned is as reliable as the refined images
-        // it was aligned to: it takes their median reprojection error.
-        std::vector<double> refined_px;
-        for (size_t l = 0; l < global.size(); ++l)
-          if (images[l].refined && solved.images[l].joined)
-            refined_px.push_back((*results)[global[l]].reprojection_error_px);
-        const double neighbours_px =
-            refined_px.empty() ? options.prior_reprojection_px : Median(refined_px);
-        for (size_t l = 0; l < global.size(); ++l) {
-          const size_t i = global[l];
-          ImageResult& r = (*results)[i];
-          const JointImageOutcome& outcome = solved.images[l];
-          if (!in_batch[i]) {
-            // A holding image lends its colors to several batches: report the
-            // one it shared most points in.
-            if (!r.joint_attempted || outcome.shared_points > r.joint.shared_points)
-              r.joint = outcome;
-            r.joint_attempted = true;
-            continue;
-          }
+      // A coarse image the step aligned is as reliable as the refined images
+      // it was aligned to: it takes their median reprojection error.
+      std::vector<double> refined_px;
+      for (size_t l = 0; l < global.size(); ++l)
+        if ((*results)[global[l]].status == "refined" && solved.images[l].joined)
+          refined_px.push_back((*results)[global[l]].reprojection_error_px);
+      const double neighbours_px =
+          refined_px.empty() ? options.prior_reprojection_px : Median(refined_px);
+      for (size_t l = 0; l < global.size(); ++l) {
+        const size_t i = global[l];
+        ImageResult& r = (*results)[i];
+        const JointImageOutcome& outcome = solved.images[l];
+        if (batch_of[i] != id) {
+          // A lending image lends to several batches: report the one it
+          // shared most points in.
+          if (!r.joint_attempted || outcome.shared_points > r.joint.shared_points)
+            r.joint = outcome;
           r.joint_attempted = true;
-          r.joint = outcome;
-          if (!outcome.accepted) continue;
-          r.world_from_camera = outcome.world_from_camera;
-          if (r.status != "refined") {
-            r.status = "refined";
-            r.message = "aligned by the joint photometric step (own alignment: " + r.message + ")";
-            r.reprojection_error_px = neighbours_px;
-          }
-          accepted[i] = accepted_this_sweep[i] = 1;
+          continue;
         }
+        r.joint_attempted = true;
+        r.joint = outcome;
+        if (!outcome.accepted) continue;
+        r.world_from_camera = outcome.world_from_camera;
+        if (r.status != "refined") {
+          r.status = "refined";
+          r.message = "aligned by the joint photometric step (own alignment: " + r.message + ")";
+          r.reprojection_error_px = neighbours_px;
+        }
+        accepted[i] = accepted_now[i] = 1;
       }
-      // Retry the refused images one of whose neighbours was accepted in a
-      // batch after theirs (or in a later round of their own).
-      std::vector<size_t> retry;
-      if (!all_move && batches.size() > 1)
-        for (size_t i : pending) {
-          if (accepted[i]) continue;
-          bool fresh = false;
-          for (const auto& [image, count] : neighbours[moving_slot[i]])
-            fresh |= accepted_this_sweep[image] != 0;
-          if (fresh) retry.push_back(i);
-        }
-      pending = std::move(retry);
     }
-  };
-
-  // Every image moving, or the coarse ones against those refined on their
-  // own. (A second pass placing the frames an all-moving one refused against
-  // those it placed was tried: on the synthetic street without intensity it
-  // placed 3 more frames 0.6-0.7 deg off, one of them worse than its start.)
-  std::vector<char> holding(results->size(), 0);
-  for (size_t i : taking) holding[i] = !is_moving[i];
-  run_pass(moving, holding, all_move);
+    // Retry the refused (or not yet anchored) images one of whose
+    // neighbours was accepted in another batch of this sweep.
+    std::vector<size_t> retry;
+    if (!all_move)
+      for (size_t i : pending) {
+        if (accepted[i]) continue;
+        bool fresh = false;
+        for (const auto& [j, count] : co_observers[slot[i]])
+          fresh |= accepted_now[j] && (batch_of[i] < 0 || batch_of[j] != batch_of[i]);
+        if (fresh) retry.push_back(i);
+      }
+    pending = std::move(retry);
+  }
   for (size_t i : taking)
     if (accepted[i]) stage.moved.push_back(i);
   return stage;

@@ -26,15 +26,18 @@ using CandidateStream =
 
 struct JointStageResult {
   bool ran = false;
-  std::string skipped;        // why it did not run (when !ran)
-  std::vector<size_t> moved;  // images whose pose changed: recolor them
-  size_t points = 0, observations = 0;
-  int rounds = 0;      // most rounds of one solve that accepted an image
-  int iterations = 0;  // Ceres iterations over all solves
+  std::string skipped;                  // why it did not run (when !ran)
+  std::vector<size_t> moved;            // images whose pose changed: recolor them
+  size_t points = 0, observations = 0;  // summed over the solves
+  int rounds = 0;                       // most rounds of one solve that accepted an image
+  int iterations = 0;                   // Ceres iterations over all solves
   // Solves: each holds the grays of at most ColorizeOptions::joint_max_images
   // images (the moving ones and the images they share points with).
   int batches = 0;
   size_t max_batch_images = 0;
+  // Sweeps over the batches: a frame refused before a neighbour of another
+  // batch was placed is tried again in the next (up to joint.rounds).
+  int sweeps = 0;
   // Every image moved (joint.move_refined, or fewer than
   // joint.hold_refined_fraction of them refined on their own); otherwise the
   // refined images held and the others moved against their colors.
@@ -45,7 +48,9 @@ struct JointStageResult {
 // images kept coarse move against the refined images they share points with,
 // in batches of at most options.joint_max_images images; every image moves,
 // in one solve, with `joint.move_refined` or when fewer than
-// `joint.hold_refined_fraction` of them were refined on their own. Updates each taking part's
+// `joint.hold_refined_fraction` of them were refined on their own (a session
+// larger than the cap then still moves only the coarse ones, against the few
+// refined; with move_refined it skips the step). Updates each taking part's
 // result->joint, and for a moved image its pose, status (a coarse image the step aligned becomes
 // "refined") and reprojection error. The moved images' candidates are stale afterwards: recolor
 // them with RecolorImageJob.

@@ -252,7 +252,7 @@ JointResult SolveRound(const std::vector<JointImage>& images,
         // A moving image needs that many to be fitted; a holding one lends
         // whatever it shares (the neighbour count guards the moving ones).
         out.reason = "shares " + std::to_string(shared[i]) + " points with other images (needs " +
-                     std::to_string(options.min_shared_points) + ")";
+                     std::to_string(holds ? 1 : options.min_shared_points) + ")";
       else if (!holds && !options.move_refined && with_refined[i] < options.min_shared_points / 3)
         // A moving image needs anchors; a holding one is an anchor. When
         // every image moves, the shared points themselves hold them (two
@@ -583,10 +583,18 @@ JointResult SolveRound(const std::vector<JointImage>& images,
   // texture and the noise): the holding images' median, else the moving ones'.
   double typical = 0;
   {
-    std::vector<double> held, moving;
-    for (size_t i = 0; i < n_images; ++i)
-      if (joined[i]) (free[i] ? moving : held).push_back(after[i]);
-    typical = Median(held.empty() ? moving : held);
+    // (Holding images that lend only a few points fit their exposure to
+    // them almost exactly: they do not say what a well placed image reaches.)
+    std::vector<double> held, held_few, moving;
+    for (size_t i = 0; i < n_images; ++i) {
+      if (!joined[i]) continue;
+      if (free[i])
+        moving.push_back(after[i]);
+      else
+        (result.images[i].shared_points >= options.min_shared_points ? held : held_few)
+            .push_back(after[i]);
+    }
+    typical = Median(!held.empty() ? held : !held_few.empty() ? held_few : moving);
   }
   for (size_t i = 0; i < n_images; ++i) {
     JointImageOutcome& out = result.images[i];

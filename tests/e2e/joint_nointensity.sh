@@ -26,7 +26,7 @@ check "map.ply has no intensity" "$(grep -ac 'property float intensity' "$B/map.
 "$L" colorize "$B" --out "$OUT/joint.ply" --report "$OUT/joint.json" --data "$OUT/data" \
   2>"$OUT/joint.log"
 grep "joint photometric" "$OUT/joint.log"
-check "the step moved every image" "$(grep -c 'every image moving' "$OUT/joint.log") == 1"
+check "the step ran with every image moving" "$(grep -c 'every image moving' "$OUT/joint.log") == 1"
 for r in nojoint joint; do
   "$L" eval "$B" "$OUT/$r.ply" --report "$OUT/$r.json" >"$OUT/$r.eval.json"
 done

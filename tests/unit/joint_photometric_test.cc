@@ -188,6 +188,33 @@ TEST_F(JointStage, SolvesInBatchesUnderTheImageCap) {
   ExpectLoneFramesAligned(pass, before, lone, stage, options);
 }
 
+// Three neighbouring frames kept coarse, solved in batches too small to
+// hold them together: each is placed against the refined frames of its own
+// batch, never against a coarse one of another.
+TEST_F(JointStage, PlacesNeighbouringCoarseFramesInSeparateBatches) {
+  ColorizeOptions options;
+  options.threads = 2;
+  options.joint_max_images = 4;
+  FirstPass pass;
+  const std::set<size_t> lone = {5, 7, 9};
+  RunFirstPass(dir_->path() + "/bundle", lone, kLoneRotvec, kLoneShift, options, &pass);
+  const JointStageResult stage = RunStage(&pass, options);
+  ASSERT_TRUE(stage.ran) << stage.skipped;
+  std::printf("joint chain: %d batches of <= %zu images over %d sweeps\n", stage.batches,
+              stage.max_batch_images, stage.sweeps);
+  for (size_t i : lone) {
+    const ImageResult& r = pass.results[i];
+    std::printf("joint chain: image %zu %s, %.3f deg, %d neighbours: %s\n", i, r.status.c_str(),
+                RotationErrorDeg(pass, i), r.joint.neighbours, r.joint.reason.c_str());
+  }
+  EXPECT_GE(stage.batches, 2);
+  EXPECT_LE(stage.max_batch_images, 4u);
+  for (size_t i : lone) {
+    EXPECT_EQ(pass.results[i].status, "refined") << i << ": " << pass.results[i].joint.reason;
+    EXPECT_LT(RotationErrorDeg(pass, i), 0.15) << i;
+  }
+}
+
 TEST_F(JointStage, RefusesAnImageOfSomethingElse) {
   ColorizeOptions options;
   options.threads = 2;
@@ -204,7 +231,7 @@ TEST_F(JointStage, RefusesAnImageOfSomethingElse) {
   std::printf("joint: an image of something else: %s (correlation %.3f)\n", r.joint.reason.c_str(),
               r.joint.correlation);
   EXPECT_FALSE(r.joint.accepted);
-  EXPECT_FALSE(r.joint.reason.empty());
+  EXPECT_NE(r.joint.reason.find("correlates"), std::string::npos) << r.joint.reason;
   EXPECT_EQ(r.status, "coarse");
   EXPECT_TRUE(SamePose(r.world_from_camera, start));
 }

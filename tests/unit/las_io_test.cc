@@ -18,48 +18,16 @@
 
 #include "engine/core/check.h"
 #include "engine/core/point_reader.h"
+#include "tests/unit/expect_error.h"
+#include "tests/unit/temp_dir.h"
 
 namespace limner {
 namespace {
 
 namespace fs = std::filesystem;
 
-void ExpectErrorContains(const std::function<void()>& fn, const std::vector<std::string>& needles) {
-  try {
-    fn();
-    ADD_FAILURE() << "no limner::Error thrown; expected one mentioning '" << needles[0] << "'";
-  } catch (const Error& e) {
-    const std::string message = e.what();
-    EXPECT_EQ(message.rfind(needles[0], 0), 0u)
-        << "message does not start with " << needles[0] << ": " << message;
-    for (const std::string& needle : needles) {
-      EXPECT_NE(message.find(needle), std::string::npos)
-          << "message lacks '" << needle << "': " << message;
-    }
-  }
-}
-
-class TempDir {
- public:
-  TempDir() {
-    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    dir_ = fs::temp_directory_path() /
-           ("limner_las_" + std::string(info->name()) + "_" + std::to_string(::getpid()));
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
-  }
-  ~TempDir() { fs::remove_all(dir_); }
-  std::string Path(const std::string& name) const {
-    std::string n = name;
-    for (char& c : n) {
-      if (c == '/') c = '_';
-    }
-    return (dir_ / n).string();
-  }
-
- private:
-  fs::path dir_;
-};
+using limner::testing::ExpectErrorStartsWith;
+using limner::testing::TempDir;
 
 void WriteFile(const std::string& path, const std::string& content) {
   std::ofstream out(path, std::ios::binary);
@@ -244,7 +212,7 @@ TEST(LasReader, Las14UsesThe64BitCountAndAcceptsAgreeingLegacyCount) {
   // Disagreement is an error.
   s.legacy_count = 9;
   WriteFile(path, MakeLas(s));
-  ExpectErrorContains([&] { ReadMap(path); }, {path, "legacy point count 9", "10"});
+  ExpectErrorStartsWith([&] { ReadMap(path); }, {path, "legacy point count 9", "10"});
 }
 
 TEST(LasReader, EmptyFile) {
@@ -263,9 +231,9 @@ TEST(LasReaderErrors, BadMagic) {
   std::memcpy(&content[0], "LASX", 4);
   const std::string path = tmp.Path("magic.las");
   WriteFile(path, content);
-  ExpectErrorContains([&] { ReadMap(path); }, {path, "bad magic 'LASX'", "LASF"});
+  ExpectErrorStartsWith([&] { ReadMap(path); }, {path, "bad magic 'LASX'", "LASF"});
   WriteFile(path, "LA");
-  ExpectErrorContains([&] { ReadMap(path); }, {path, "bad magic"});
+  ExpectErrorStartsWith([&] { ReadMap(path); }, {path, "bad magic"});
 }
 
 TEST(LasReaderErrors, LazCompressionBit) {
@@ -276,8 +244,8 @@ TEST(LasReaderErrors, LazCompressionBit) {
   s.points = RandomPoints(3);
   const std::string path = tmp.Path("map.las");
   WriteFile(path, MakeLas(s));
-  ExpectErrorContains([&] { ReadMap(path); },
-                      {path, "LAZ compressed data is not supported", "0x83"});
+  ExpectErrorStartsWith([&] { ReadMap(path); },
+                        {path, "LAZ compressed data is not supported", "0x83"});
 }
 
 TEST(LasReaderErrors, TruncatedBodyNamesExpectedAndActualBytes) {
@@ -291,10 +259,10 @@ TEST(LasReaderErrors, TruncatedBodyNamesExpectedAndActualBytes) {
   content.resize(content.size() - 28 * 10 - 3);
   const std::string path = tmp.Path("short.las");
   WriteFile(path, content);
-  ExpectErrorContains([&] { OpenLasReader(path); },
-                      {path, "truncated", "expected " + std::to_string(offset + 2800) + " bytes",
-                       "100 points x 28 bytes", "the file has " + std::to_string(content.size()),
-                       "data ends at byte " + std::to_string(content.size()), "inside point 89"});
+  ExpectErrorStartsWith([&] { OpenLasReader(path); },
+                        {path, "truncated", "expected " + std::to_string(offset + 2800) + " bytes",
+                         "100 points x 28 bytes", "the file has " + std::to_string(content.size()),
+                         "data ends at byte " + std::to_string(content.size()), "inside point 89"});
   // A header count beyond the body in LAS 1.4 (64-bit count).
   LasSpec s14;
   s14.minor = 4;
@@ -302,10 +270,11 @@ TEST(LasReaderErrors, TruncatedBodyNamesExpectedAndActualBytes) {
   s14.points = RandomPoints(5);
   s14.count64 = 5000000000LL;
   WriteFile(path, MakeLas(s14));
-  ExpectErrorContains([&] { ReadMap(path); }, {path, "truncated", "5000000000 points x 30 bytes"});
+  ExpectErrorStartsWith([&] { ReadMap(path); },
+                        {path, "truncated", "5000000000 points x 30 bytes"});
   // Header itself cut short.
   WriteFile(path, MakeLas(s14).substr(0, 300));
-  ExpectErrorContains([&] { ReadMap(path); }, {path, "truncated", "375", "byte 300"});
+  ExpectErrorStartsWith([&] { ReadMap(path); }, {path, "truncated", "375", "byte 300"});
 }
 
 TEST(LasReaderErrors, RecordLengthTooShortForFormat) {
@@ -317,7 +286,7 @@ TEST(LasReaderErrors, RecordLengthTooShortForFormat) {
   s.points = RandomPoints(2);
   const std::string path = tmp.Path("rec.las");
   WriteFile(path, MakeLas(s));
-  ExpectErrorContains([&] { ReadMap(path); }, {path, "record length 30", "36", "format 7"});
+  ExpectErrorStartsWith([&] { ReadMap(path); }, {path, "record length 30", "36", "format 7"});
 }
 
 TEST(LasReaderErrors, ScaleFactorsAndVersion) {
@@ -327,31 +296,31 @@ TEST(LasReaderErrors, ScaleFactorsAndVersion) {
   s.points = RandomPoints(2);
   s.scale[1] = 0;
   WriteFile(path, MakeLas(s));
-  ExpectErrorContains([&] { ReadMap(path); }, {path, "y scale factor is 0"});
+  ExpectErrorStartsWith([&] { ReadMap(path); }, {path, "y scale factor is 0"});
   s.scale[1] = 0.01;
   s.scale[2] = std::numeric_limits<double>::quiet_NaN();
   WriteFile(path, MakeLas(s));
-  ExpectErrorContains([&] { ReadMap(path); }, {path, "z scale factor is nan"});
+  ExpectErrorStartsWith([&] { ReadMap(path); }, {path, "z scale factor is nan"});
   s.scale[2] = 0.01;
   s.offset[0] = std::numeric_limits<double>::infinity();
   WriteFile(path, MakeLas(s));
-  ExpectErrorContains([&] { ReadMap(path); }, {path, "x offset is inf"});
+  ExpectErrorStartsWith([&] { ReadMap(path); }, {path, "x offset is inf"});
 
   std::string content = MakeLas(LasSpec());
   content[24] = 2;
   WriteFile(path, content);
-  ExpectErrorContains([&] { ReadMap(path); }, {path, "unsupported LAS version 2.2"});
+  ExpectErrorStartsWith([&] { ReadMap(path); }, {path, "unsupported LAS version 2.2"});
   content = MakeLas(LasSpec());
   content[104] = 11;
   WriteFile(path, content);
-  ExpectErrorContains([&] { ReadMap(path); }, {path, "point data format 11"});
+  ExpectErrorStartsWith([&] { ReadMap(path); }, {path, "point data format 11"});
   // A 1.4 file whose header size field says 227.
   LasSpec s14;
   s14.minor = 4;
   content = MakeLas(s14);
   Put<uint16_t>(&content, 94, 227);
   WriteFile(path, content);
-  ExpectErrorContains([&] { ReadMap(path); }, {path, "header size is 227", "375"});
+  ExpectErrorStartsWith([&] { ReadMap(path); }, {path, "header size is 227", "375"});
 }
 
 }  // namespace

@@ -19,42 +19,16 @@
 
 #include "engine/core/check.h"
 #include "engine/core/point_reader.h"
+#include "tests/unit/expect_error.h"
+#include "tests/unit/temp_dir.h"
 
 namespace limner {
 namespace {
 
 namespace fs = std::filesystem;
 
-void ExpectErrorContains(const std::function<void()>& fn, const std::vector<std::string>& needles) {
-  try {
-    fn();
-    ADD_FAILURE() << "no limner::Error thrown; expected one mentioning '" << needles[0] << "'";
-  } catch (const Error& e) {
-    const std::string message = e.what();
-    EXPECT_EQ(message.rfind(needles[0], 0), 0u)
-        << "message does not start with " << needles[0] << ": " << message;
-    for (const std::string& needle : needles) {
-      EXPECT_NE(message.find(needle), std::string::npos)
-          << "message lacks '" << needle << "': " << message;
-    }
-  }
-}
-
-class TempDir {
- public:
-  TempDir() {
-    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    dir_ = fs::temp_directory_path() /
-           ("limner_pcd_" + std::string(info->name()) + "_" + std::to_string(::getpid()));
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
-  }
-  ~TempDir() { fs::remove_all(dir_); }
-  std::string Path(const std::string& name) const { return (dir_ / name).string(); }
-
- private:
-  fs::path dir_;
-};
+using limner::testing::ExpectErrorStartsWith;
+using limner::testing::TempDir;
 
 void WriteFile(const std::string& path, const std::string& content) {
   std::ofstream out(path, std::ios::binary);
@@ -279,10 +253,10 @@ TEST(PcdReaderErrors, MissingXField) {
   s.rows = {{1, 2, 3}};
   const std::string path = tmp.Path("nox.pcd");
   WriteFile(path, MakePcd(s));
-  ExpectErrorContains([&] { ReadMap(path); }, {path, "no field 'x'"});
+  ExpectErrorStartsWith([&] { ReadMap(path); }, {path, "no field 'x'"});
   s.fields[0] = {"x", 'U', 4};
   WriteFile(path, MakePcd(s));
-  ExpectErrorContains([&] { ReadMap(path); }, {path, "'x'", "F4 or F8"});
+  ExpectErrorStartsWith([&] { ReadMap(path); }, {path, "'x'", "F4 or F8"});
 }
 
 TEST(PcdReaderErrors, PointsDisagreesWithWidthTimesHeight) {
@@ -291,7 +265,7 @@ TEST(PcdReaderErrors, PointsDisagreesWithWidthTimesHeight) {
   s.points = 11;
   const std::string path = tmp.Path("points.pcd");
   WriteFile(path, MakePcd(s));
-  ExpectErrorContains([&] { ReadMap(path); }, {path, "POINTS 11", "WIDTH*HEIGHT", "10"});
+  ExpectErrorStartsWith([&] { ReadMap(path); }, {path, "POINTS 11", "WIDTH*HEIGHT", "10"});
 }
 
 TEST(PcdReaderErrors, BinaryBodyShorterThanDeclared) {
@@ -302,7 +276,7 @@ TEST(PcdReaderErrors, BinaryBodyShorterThanDeclared) {
   content.resize(content.size() - 30 * 26 - 7);  // point size 4 * 4 + 2 + 8 = 26
   const std::string path = tmp.Path("short.pcd");
   WriteFile(path, content);
-  ExpectErrorContains(
+  ExpectErrorStartsWith(
       [&] { ReadMap(path); },
       {path, "truncated", "100 points of 26 bytes", "from byte " + std::to_string(header.size()),
        "data ends at byte " + std::to_string(content.size()), "inside point 69"});
@@ -316,7 +290,7 @@ TEST(PcdReaderErrors, CompressedSizeBeyondFile) {
   content.resize(content.size() - 100);
   const std::string path = tmp.Path("cut.pcd");
   WriteFile(path, content);
-  ExpectErrorContains(
+  ExpectErrorStartsWith(
       [&] { ReadMap(path); },
       {path, "truncated", "compressed size field", "from byte " + std::to_string(header + 8),
        "data ends at byte " + std::to_string(content.size())});
@@ -325,10 +299,10 @@ TEST(PcdReaderErrors, CompressedSizeBeyondFile) {
   const uint32_t wrong = 12345;
   std::memcpy(&content[header + 4], &wrong, 4);
   WriteFile(path, content);
-  ExpectErrorContains([&] { ReadMap(path); }, {path, "uncompressed size field says 12345"});
+  ExpectErrorStartsWith([&] { ReadMap(path); }, {path, "uncompressed size field says 12345"});
   content.resize(header + 3);
   WriteFile(path, content);
-  ExpectErrorContains([&] { ReadMap(path); }, {path, "8-byte size header"});
+  ExpectErrorStartsWith([&] { ReadMap(path); }, {path, "8-byte size header"});
 }
 
 TEST(PcdReaderErrors, UnknownDataKindTypeAndVersion) {
@@ -336,34 +310,35 @@ TEST(PcdReaderErrors, UnknownDataKindTypeAndVersion) {
   PcdSpec s = LidarSpec("binary_lz4", 3);
   const std::string path = tmp.Path("kind.pcd");
   WriteFile(path, MakePcd(s));
-  ExpectErrorContains([&] { ReadMap(path); }, {path, "unknown DATA kind 'binary_lz4'", "line 11"});
+  ExpectErrorStartsWith([&] { ReadMap(path); },
+                        {path, "unknown DATA kind 'binary_lz4'", "line 11"});
   s = LidarSpec("binary", 3);
   s.fields[4].type = 'Q';
   WriteFile(path, MakePcd(s));
-  ExpectErrorContains([&] { ReadMap(path); }, {path, "field 'ring'", "TYPE 'Q'"});
+  ExpectErrorStartsWith([&] { ReadMap(path); }, {path, "field 'ring'", "TYPE 'Q'"});
   s.fields[4] = {"ring", 'F', 2};
   WriteFile(path, MakePcd(s));
-  ExpectErrorContains([&] { ReadMap(path); }, {path, "field 'ring'", "SIZE 2"});
+  ExpectErrorStartsWith([&] { ReadMap(path); }, {path, "field 'ring'", "SIZE 2"});
   std::string content = MakePcd(LidarSpec("binary", 3));
   content.replace(content.find("VERSION 0.7"), 11, "VERSION 0.9");
   WriteFile(path, content);
-  ExpectErrorContains([&] { ReadMap(path); }, {path, "version '0.9'"});
+  ExpectErrorStartsWith([&] { ReadMap(path); }, {path, "version '0.9'"});
 }
 
 TEST(PcdReaderErrors, BadMagicAndMissingLines) {
   TempDir tmp;
   const std::string path = tmp.Path("bad.pcd");
   WriteFile(path, "ply\nformat ascii 1.0\n");
-  ExpectErrorContains([&] { ReadMap(path); }, {path, "bad magic"});
+  ExpectErrorStartsWith([&] { ReadMap(path); }, {path, "bad magic"});
   WriteFile(path, "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 1\n");
-  ExpectErrorContains([&] { ReadMap(path); }, {path, "no DATA line"});
+  ExpectErrorStartsWith([&] { ReadMap(path); }, {path, "no DATA line"});
   WriteFile(path, "VERSION 0.7\nFIELDS x y z\nSIZE 4 4\nTYPE F F F\nWIDTH 1\nDATA ascii\n1 2 3\n");
-  ExpectErrorContains([&] { ReadMap(path); }, {path, "3 FIELDS but 2 SIZE"});
+  ExpectErrorStartsWith([&] { ReadMap(path); }, {path, "3 FIELDS but 2 SIZE"});
   WriteFile(path,
             "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 1\nSTUFF 3\nDATA ascii\n");
-  ExpectErrorContains([&] { ReadMap(path); }, {path, "unknown PCD header keyword 'STUFF'"});
-  ExpectErrorContains([&] { ReadMap(tmp.Path("none.pcd")); },
-                      {tmp.Path("none.pcd"), "cannot open"});
+  ExpectErrorStartsWith([&] { ReadMap(path); }, {path, "unknown PCD header keyword 'STUFF'"});
+  ExpectErrorStartsWith([&] { ReadMap(tmp.Path("none.pcd")); },
+                        {tmp.Path("none.pcd"), "cannot open"});
 }
 
 TEST(PcdReaderErrors, AsciiShortBodyAndBadLine) {
@@ -374,7 +349,7 @@ TEST(PcdReaderErrors, AsciiShortBodyAndBadLine) {
   const std::string path = tmp.Path("ascii.pcd");
   WriteFile(path, MakePcd(s));
   // 11 header lines + 20 points.
-  ExpectErrorContains([&] { ReadMap(path); }, {path, "truncated", "line 31", "20 of 25 points"});
+  ExpectErrorStartsWith([&] { ReadMap(path); }, {path, "truncated", "line 31", "20 of 25 points"});
   std::string content = MakePcd(LidarSpec("ascii", 20));
   const size_t line5 = [&] {
     size_t at = 0;
@@ -383,8 +358,8 @@ TEST(PcdReaderErrors, AsciiShortBodyAndBadLine) {
   }();
   content.insert(line5, "1 2 3\n");
   WriteFile(path, content);
-  ExpectErrorContains([&] { ReadMap(path); },
-                      {path, "line 16", "point 4", "3 values", "declares 6"});
+  ExpectErrorStartsWith([&] { ReadMap(path); },
+                        {path, "line 16", "point 4", "3 values", "declares 6"});
 }
 
 TEST(PcdReaderErrors, NanCoordinateNamesPointAndLocation) {
@@ -402,7 +377,7 @@ TEST(PcdReaderErrors, NanCoordinateNamesPointAndLocation) {
     } else {
       where = "byte offset " + std::to_string(2 * 4 * 50 + 23 * 4) + " of the decompressed data";
     }
-    ExpectErrorContains([&] { ReadMap(path); }, {path, "point 23", where, "coordinate z", "nan"});
+    ExpectErrorStartsWith([&] { ReadMap(path); }, {path, "point 23", where, "coordinate z", "nan"});
   }
 }
 

@@ -19,6 +19,8 @@
 
 #include "engine/core/check.h"
 #include "engine/core/point_reader.h"
+#include "tests/unit/expect_error.h"
+#include "tests/unit/temp_dir.h"
 
 namespace limner {
 namespace {
@@ -26,35 +28,9 @@ namespace {
 namespace fs = std::filesystem;
 
 // Runs fn, expects a limner::Error whose message contains every needle.
-void ExpectErrorContains(const std::function<void()>& fn, const std::vector<std::string>& needles) {
-  try {
-    fn();
-    ADD_FAILURE() << "no limner::Error thrown; expected one mentioning '" << needles[0] << "'";
-  } catch (const Error& e) {
-    const std::string message = e.what();
-    for (const std::string& needle : needles) {
-      EXPECT_NE(message.find(needle), std::string::npos)
-          << "message lacks '" << needle << "': " << message;
-    }
-  }
-}
 
-class TempDir {
- public:
-  TempDir() {
-    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    dir_ = fs::temp_directory_path() / ("limner_" + std::string(info->test_suite_name()) + "_" +
-                                        info->name() + "_" + std::to_string(::getpid()));
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
-  }
-  ~TempDir() { fs::remove_all(dir_); }
-  std::string Path(const std::string& name) const { return (dir_ / name).string(); }
-  const fs::path& dir() const { return dir_; }
-
- private:
-  fs::path dir_;
-};
+using limner::testing::ExpectErrorContains;
+using limner::testing::TempDir;
 
 void WriteFile(const std::string& path, const std::string& content) {
   std::ofstream out(path, std::ios::binary);
@@ -545,7 +521,7 @@ TEST(ColoredPly, WriteThenReadIsExactAndLeavesNoTemporaryFile) {
   const ColoredCloud in = MakeColored(3001);
   WriteColoredPly(path, in);
   size_t files = 0;
-  for (const auto& entry : fs::directory_iterator(tmp.dir())) {
+  for (const auto& entry : fs::directory_iterator(fs::path(tmp.path()))) {
     (void)entry;
     ++files;
   }
@@ -601,11 +577,11 @@ TEST(ColoredPly, RejectsMismatchedSizesAndLeavesNothing) {
   ColoredCloud c = MakeColored(10);
   c.score.pop_back();
   EXPECT_THROW(WriteColoredPly(path, c), Error);
-  EXPECT_TRUE(fs::is_empty(tmp.dir()));
+  EXPECT_TRUE(fs::is_empty(fs::path(tmp.path())));
   c = MakeColored(10);
   c.positions[3].x() = std::nan("");
   ExpectErrorContains([&] { WriteColoredPly(path, c); }, {path, "point 3"});
-  EXPECT_TRUE(fs::is_empty(tmp.dir()));
+  EXPECT_TRUE(fs::is_empty(fs::path(tmp.path())));
 }
 
 TEST(PlyReader, ReadPlyPropertyReturnsOneColumn) {
@@ -675,7 +651,7 @@ TEST(PlyMapWriter, CountMismatchFailsAndLeavesNoFile) {
     ExpectErrorContains([&] { writer.Append(MakeMap(7, false, false, 0)); },
                         {path, "exceeds the declared 10"});
   }
-  EXPECT_TRUE(fs::is_empty(tmp.dir()));
+  EXPECT_TRUE(fs::is_empty(fs::path(tmp.path())));
 }
 
 TEST(PlyMapWriter, FloatRefusesLossyLargeCoordinatesDoubleKeepsThem) {

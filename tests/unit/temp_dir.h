@@ -29,6 +29,7 @@ class TempDir {
 
   const std::string& path() const { return path_; }
   std::string operator/(const std::string& name) const { return path_ + "/" + name; }
+  std::string Path(const std::string& name) const { return *this / name; }
   // Writes `text` to path()/name, creating parent directories; returns the path.
   std::string Write(const std::string& name, const std::string& text) const {
     const std::filesystem::path p = std::filesystem::path(path_) / name;
