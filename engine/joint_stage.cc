@@ -43,11 +43,12 @@ struct Batch {
 };
 
 // Greedy in session order (neighbouring images are usually near in it), so
-// a batch's moving images share most of their neighbours. A moving image
+// a batch's moving images share most of their neighbours; at most
+// max_moving of them per batch. A moving image
 // whose neighbours alone pass the cap keeps those it shares most points with.
 std::vector<Batch> MakeBatches(const std::vector<size_t>& moving,
                                const std::vector<std::vector<std::pair<size_t, int>>>& neighbours,
-                               size_t cap) {
+                               size_t cap, size_t max_moving) {
   std::vector<Batch> batches;
   Batch current;
   for (size_t k = 0; k < moving.size(); ++k) {
@@ -62,7 +63,7 @@ std::vector<Batch> MakeBatches(const std::vector<size_t>& moving,
     std::vector<size_t> merged;
     std::set_union(current.images.begin(), current.images.end(), own.begin(), own.end(),
                    std::back_inserter(merged));
-    if (!current.moving.empty() && merged.size() > cap) {
+    if (!current.moving.empty() && (merged.size() > cap || current.moving.size() >= max_moving)) {
       batches.push_back(std::move(current));
       current = Batch();
       merged = own;
@@ -240,7 +241,12 @@ JointStageResult RunJointStage(const std::vector<BundleImage>& entries,
     }
     std::vector<char> accepted_now(results->size(), 0);
     ++stage.sweeps;
-    for (const Batch& batch : MakeBatches(batched, anchors, cap)) {
+    // (Few moving images per solve: measured on a 160-image street with 16
+    // frames left dark, one solve moving all 16 placed 1, batches of <= 40
+    // images (1-2 moving each) placed 11, all within 0.11 deg.)
+    const size_t max_moving =
+        all_move ? moving.size() : static_cast<size_t>(options.joint_max_moving);
+    for (const Batch& batch : MakeBatches(batched, anchors, cap, max_moving)) {
       const int id = batch_id++;
       std::vector<int> local(results->size(), -1);
       std::vector<size_t> global;

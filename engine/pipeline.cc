@@ -188,6 +188,7 @@ void ColorizeOptions::Validate() const {
   joint.Validate();
   LIMNER_CHECK(joint_max_images >= 2 && joint_max_images <= 65535,
                "joint_max_images must be in [2, 65535], got " << joint_max_images);
+  LIMNER_CHECK(joint_max_moving >= 1, "joint_max_moving must be >= 1, got " << joint_max_moving);
 }
 
 PreparedSession PrepareSession(const PointCloud& map, const ColorizeOptions& options) {

@@ -48,6 +48,9 @@ struct ColorizeOptions {
   // solve, so larger sessions skip the step.
   JointPhotometricOptions joint;
   int joint_max_images = 600;
+  // ... and at most this many moving images per solve (when the refined ones
+  // hold): each is fitted to its neighbours' colors, not to the others'.
+  int joint_max_moving = 4;
   int threads = 0;  // 0 = all cores
   bool progress = false;
   SceneOptions scene;
