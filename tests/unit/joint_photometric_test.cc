@@ -215,6 +215,33 @@ TEST_F(JointStage, PlacesNeighbouringCoarseFramesInSeparateBatches) {
   }
 }
 
+// Frame 11 overlaps one refined frame (3) and frame 9, kept coarse too; in
+// batches of 3 images they are solved apart, and 11, refused with a single
+// neighbour, is tried again in the next sweep, once 9 is placed.
+TEST_F(JointStage, RetriesAFrameOnceANeighbourIsPlaced) {
+  ColorizeOptions options;
+  options.threads = 2;
+  options.joint_max_images = 3;
+  FirstPass pass;
+  const std::set<size_t> lone = {9, 11};
+  RunFirstPass(dir_->path() + "/bundle", lone, kLoneRotvec, kLoneShift, options, &pass);
+  const JointStageResult stage = RunStage(&pass, options);
+  ASSERT_TRUE(stage.ran) << stage.skipped;
+  std::printf("joint retry: %d batches of <= %zu images over %d sweeps\n", stage.batches,
+              stage.max_batch_images, stage.sweeps);
+  for (size_t i : lone) {
+    const ImageResult& r = pass.results[i];
+    std::printf("joint retry: image %zu %s, %.3f deg, %d neighbours: %s\n", i, r.status.c_str(),
+                RotationErrorDeg(pass, i), r.joint.neighbours, r.joint.reason.c_str());
+    EXPECT_EQ(r.status, "refined") << i << ": " << r.joint.reason;
+    // Measured 0.21 deg each: both see the street through few frames (9
+    // shares 20 sampled points with 7); without the retry 11 stays 4 deg off.
+    EXPECT_LT(RotationErrorDeg(pass, i), 0.3) << i;
+  }
+  EXPECT_GE(stage.sweeps, 2);
+  EXPECT_LE(stage.max_batch_images, 3u);
+}
+
 TEST_F(JointStage, RefusesAnImageOfSomethingElse) {
   ColorizeOptions options;
   options.threads = 2;
