@@ -844,8 +844,9 @@ components:
           type: object
           description: >-
             the joint photometric step across overlapping images (present when
-            it ran); an image kept coarse by its own alignment and accepted here
-            is "refined" with a message naming the step
+            the image took part: it moved, or lent its colors to one that did);
+            an image kept coarse by its own alignment and accepted here is
+            "refined" with a message naming the step
           properties:
             joined: {type: boolean, description: took part (enough shared points)}
             accepted: {type: boolean, description: its pose was replaced}
