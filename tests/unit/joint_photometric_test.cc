@@ -188,58 +188,51 @@ TEST_F(JointStage, SolvesInBatchesUnderTheImageCap) {
   ExpectLoneFramesAligned(pass, before, lone, stage, options);
 }
 
+// Runs the stage with the `lone` frames kept coarse and at most `cap`
+// images per solve; prints and checks that each lone frame ends refined
+// within max_deg.
+JointStageResult RunCappedAndExpectPlaced(const std::string& dir, const std::set<size_t>& lone,
+                                          int cap, double max_deg, const char* label,
+                                          FirstPass* pass) {
+  ColorizeOptions options;
+  options.threads = 2;
+  options.joint_max_images = cap;
+  RunFirstPass(dir, lone, kLoneRotvec, kLoneShift, options, pass);
+  const JointStageResult stage = RunStage(pass, options);
+  EXPECT_TRUE(stage.ran) << stage.skipped;
+  std::printf("joint %s: %d batches of <= %zu images over %d sweeps\n", label, stage.batches,
+              stage.max_batch_images, stage.sweeps);
+  for (size_t i : lone) {
+    const ImageResult& r = pass->results[i];
+    std::printf("joint %s: image %zu %s, %.3f deg, %d neighbours: %s\n", label, i, r.status.c_str(),
+                RotationErrorDeg(*pass, i), r.joint.neighbours, r.joint.reason.c_str());
+    EXPECT_EQ(r.status, "refined") << i << ": " << r.joint.reason;
+    EXPECT_LT(RotationErrorDeg(*pass, i), max_deg) << i;
+  }
+  EXPECT_LE(stage.max_batch_images, static_cast<size_t>(cap));
+  return stage;
+}
+
 // Three neighbouring frames kept coarse, solved in batches too small to
 // hold them together: each is placed against the refined frames of its own
 // batch, never against a coarse one of another.
 TEST_F(JointStage, PlacesNeighbouringCoarseFramesInSeparateBatches) {
-  ColorizeOptions options;
-  options.threads = 2;
-  options.joint_max_images = 4;
   FirstPass pass;
-  const std::set<size_t> lone = {5, 7, 9};
-  RunFirstPass(dir_->path() + "/bundle", lone, kLoneRotvec, kLoneShift, options, &pass);
-  const JointStageResult stage = RunStage(&pass, options);
-  ASSERT_TRUE(stage.ran) << stage.skipped;
-  std::printf("joint chain: %d batches of <= %zu images over %d sweeps\n", stage.batches,
-              stage.max_batch_images, stage.sweeps);
-  for (size_t i : lone) {
-    const ImageResult& r = pass.results[i];
-    std::printf("joint chain: image %zu %s, %.3f deg, %d neighbours: %s\n", i, r.status.c_str(),
-                RotationErrorDeg(pass, i), r.joint.neighbours, r.joint.reason.c_str());
-  }
+  const JointStageResult stage =
+      RunCappedAndExpectPlaced(dir_->path() + "/bundle", {5, 7, 9}, 4, 0.15, "chain", &pass);
   EXPECT_GE(stage.batches, 2);
-  EXPECT_LE(stage.max_batch_images, 4u);
-  for (size_t i : lone) {
-    EXPECT_EQ(pass.results[i].status, "refined") << i << ": " << pass.results[i].joint.reason;
-    EXPECT_LT(RotationErrorDeg(pass, i), 0.15) << i;
-  }
 }
 
 // Frame 11 overlaps one refined frame (3) and frame 9, kept coarse too; in
 // batches of 3 images they are solved apart, and 11, refused with a single
 // neighbour, is tried again in the next sweep, once 9 is placed.
 TEST_F(JointStage, RetriesAFrameOnceANeighbourIsPlaced) {
-  ColorizeOptions options;
-  options.threads = 2;
-  options.joint_max_images = 3;
   FirstPass pass;
-  const std::set<size_t> lone = {9, 11};
-  RunFirstPass(dir_->path() + "/bundle", lone, kLoneRotvec, kLoneShift, options, &pass);
-  const JointStageResult stage = RunStage(&pass, options);
-  ASSERT_TRUE(stage.ran) << stage.skipped;
-  std::printf("joint retry: %d batches of <= %zu images over %d sweeps\n", stage.batches,
-              stage.max_batch_images, stage.sweeps);
-  for (size_t i : lone) {
-    const ImageResult& r = pass.results[i];
-    std::printf("joint retry: image %zu %s, %.3f deg, %d neighbours: %s\n", i, r.status.c_str(),
-                RotationErrorDeg(pass, i), r.joint.neighbours, r.joint.reason.c_str());
-    EXPECT_EQ(r.status, "refined") << i << ": " << r.joint.reason;
-    // Measured 0.21 deg each: both see the street through few frames (9
-    // shares 20 sampled points with 7); without the retry 11 stays 4 deg off.
-    EXPECT_LT(RotationErrorDeg(pass, i), 0.3) << i;
-  }
+  // Measured 0.21 deg each: both see the street through few frames (9
+  // shares 20 sampled points with 7); without the retry 11 stays 4 deg off.
+  const JointStageResult stage =
+      RunCappedAndExpectPlaced(dir_->path() + "/bundle", {9, 11}, 3, 0.3, "retry", &pass);
   EXPECT_GE(stage.sweeps, 2);
-  EXPECT_LE(stage.max_batch_images, 3u);
 }
 
 TEST_F(JointStage, RefusesAnImageOfSomethingElse) {
