@@ -90,6 +90,57 @@ void WriteIntensity(const std::string& path, const cv::Mat& img, const Scene& sc
   cv::imwrite(path, out);
 }
 
+// The ground points of the road-marking check at `pose`: the brightest
+// tenth in yellow (paint, if the pose is right), the rest in blue.
+void WriteMarkings(const std::string& path, const cv::Mat& img, const Scene& scene,
+                   const Camera& camera, const Rigid3d& ground_pose, const Rigid3d& pose,
+                   const MarkingOptions& options) {
+  const MarkingPoints points = SelectMarkingPoints(scene, ground_pose, options);
+  if (points.size() < 10) return;
+  std::vector<double> v = points.intensity;
+  std::nth_element(v.begin(), v.begin() + v.size() * 9 / 10, v.end());
+  const double bright = v[v.size() * 9 / 10];
+  cv::Mat out = img.clone();
+  const Rigid3d cw = pose.Inverse();
+  for (size_t i = 0; i < points.size(); ++i) {
+    Eigen::Vector2d uv;
+    if (!camera.Project(cw * points.world[i], &uv) || !camera.InImage(uv)) continue;
+    const bool paint = points.intensity[i] > bright;
+    cv::circle(out, cv::Point(static_cast<int>(uv.x()), static_cast<int>(uv.y())), paint ? 2 : 1,
+               paint ? cv::Scalar(0, 255, 255) : cv::Scalar(255, 0, 0), -1);
+  }
+  cv::imwrite(path, out);
+}
+
+// The camera-frame rotation vector (degrees) that takes `from` to `to`.
+Eigen::Vector3d RotCamDeg(const Rigid3d& from, const Rigid3d& to) {
+  const Eigen::AngleAxisd e(from.rotation.inverse() * to.rotation);
+  return e.axis() * e.angle() * 180.0 / M_PI;
+}
+
+MarkingAudit AuditMarkings(const Scene& scene, const Camera& camera, const cv::Mat& img,
+                           const Rigid3d& start, const Rigid3d& reference, const Rigid3d& refined,
+                           const MarkingOptions& options) {
+  MarkingAudit a;
+  MarkingImage image;
+  image.Build(ImageView{img.data, img.cols, img.rows, img.step}, options);
+  const MarkingPoints points = SelectMarkingPoints(scene, reference, options);
+  const MarkingScore at_reference = ScoreMarkings(points, camera, reference, image, options);
+  a.points = at_reference.points;
+  if (!at_reference.valid) return a;
+  a.valid = true;
+  a.ncc_reference = at_reference.ncc;
+  a.ncc_start = ScoreMarkings(points, camera, start, image, options).ncc;
+  a.ncc_refined = ScoreMarkings(points, camera, refined, image, options).ncc;
+  const MarkingOptimum best = OptimizeMarkingRotation(points, camera, reference, image, options);
+  a.ncc_optimum = best.score.ncc;
+  a.optimum_rot_cam_deg = RotCamDeg(reference, best.world_from_camera);
+  a.optimum_to_reference_deg =
+      RotationDistanceDeg(best.world_from_camera.rotation, reference.rotation);
+  a.optimum_to_refined_deg = RotationDistanceDeg(best.world_from_camera.rotation, refined.rotation);
+  return a;
+}
+
 }  // namespace
 
 std::vector<AlignEvalRow> EvaluateAlignmentOnBundle(const std::string& dir,
@@ -151,6 +202,10 @@ std::vector<AlignEvalRow> EvaluateAlignmentOnBundle(const std::string& dir,
       row.trans_after_m = (row.result.world_from_camera.translation - gt.translation).norm();
       row.disp_before_px = MedianDisplacement(scene, camera, start, gt);
       row.disp_after_px = MedianDisplacement(scene, camera, row.result.world_from_camera, gt);
+      row.error_rot_cam_deg = RotCamDeg(gt, row.result.world_from_camera);
+      if (options.markings)
+        row.markings = AuditMarkings(scene, camera, img, start, gt, row.result.world_from_camera,
+                                     options.marking);
     }
     if (!options.debug_dir.empty()) {
       fs::create_directories(options.debug_dir);
@@ -160,6 +215,12 @@ std::vector<AlignEvalRow> EvaluateAlignmentOnBundle(const std::string& dir,
       if (row.has_reference)
         WriteIntensity(stem + "_intensity.png", img, scene, camera, ref->second);
       if (row.has_reference) WriteOverlay(stem + "_reference.png", img, scene, camera, ref->second);
+      if (row.has_reference && options.markings) {
+        WriteMarkings(stem + "_markings_reference.png", img, scene, camera, ref->second,
+                      ref->second, options.marking);
+        WriteMarkings(stem + "_markings_after.png", img, scene, camera, ref->second,
+                      row.result.world_from_camera, options.marking);
+      }
     }
     if (log) {
       const AlignResult& r = row.result;
@@ -182,12 +243,21 @@ std::vector<AlignEvalRow> EvaluateAlignmentOnBundle(const std::string& dir,
                << "/" << (pose.translation - ref->second.translation).norm();
         // The error's axis in the camera frame (x right, y down, z forward,
         // degrees) shows a systematic bias that one magnitude hides.
-        const Eigen::AngleAxisd e(ref->second.rotation.inverse() * r.world_from_camera.rotation);
-        const Eigen::Vector3d w = e.axis() * e.angle() * 180.0 / M_PI;
+        const Eigen::Vector3d& w = row.error_rot_cam_deg;
         const Eigen::Vector3d dc = ref->second.rotation.inverse() *
                                    (r.world_from_camera.translation - ref->second.translation);
         *log << " | error rot_cam [" << w.x() << " " << w.y() << " " << w.z()
              << "] deg, trans_cam [" << dc.x() << " " << dc.y() << " " << dc.z() << "] m";
+        const MarkingAudit& m = row.markings;
+        if (m.valid)
+          *log << " | markings ncc start " << m.ncc_start << " reference " << m.ncc_reference
+               << " refined " << m.ncc_refined << " best " << m.ncc_optimum << " at rot_cam ["
+               << m.optimum_rot_cam_deg.x() << " " << m.optimum_rot_cam_deg.y() << " "
+               << m.optimum_rot_cam_deg.z() << "] deg (" << m.optimum_to_reference_deg
+               << " from reference, " << m.optimum_to_refined_deg << " from refined; " << m.points
+               << " ground points)";
+        else if (options.markings)
+          *log << " | markings: too few ground points (" << m.points << ")";
       }
       *log << "\n";
       log->flush();

@@ -9,8 +9,20 @@
 #include <vector>
 
 #include "engine/align/alignment.h"
+#include "engine/align/road_markings.h"
 
 namespace limner {
+
+// The road-marking check (road_markings.h) of one image against its
+// reference: the score at the start, the reference and the refined pose, and
+// the rotation that scores best near the reference (translation held).
+struct MarkingAudit {
+  bool valid = false;
+  int points = 0;
+  double ncc_start = 0, ncc_reference = 0, ncc_refined = 0, ncc_optimum = 0;
+  double optimum_to_reference_deg = 0, optimum_to_refined_deg = 0;
+  Eigen::Vector3d optimum_rot_cam_deg = Eigen::Vector3d::Zero();  // from the reference
+};
 
 struct AlignEvalRow {
   std::string name;
@@ -19,6 +31,8 @@ struct AlignEvalRow {
   double rot_before_deg = 0, rot_after_deg = 0;
   double trans_before_m = 0, trans_after_m = 0;
   double disp_before_px = 0, disp_after_px = 0;  // median pixel displacement of scene points
+  Eigen::Vector3d error_rot_cam_deg = Eigen::Vector3d::Zero();  // refined vs reference
+  MarkingAudit markings;                                        // when AlignEvalOptions::markings
 };
 
 struct AlignEvalOptions {
@@ -36,7 +50,11 @@ struct AlignEvalOptions {
   double roll_deg = 0, pitch_deg = 0, yaw_deg = 0;
   int max_images = 0;  // 0 = all
   unsigned seed = 1;
-  std::string debug_dir;  // when set: PNG overlays of LiDAR edges on image edges
+  // When set: PNG overlays of LiDAR edges on image edges (and, with
+  // markings, of the ground points at the reference and the refined pose).
+  std::string debug_dir;
+  bool markings = false;  // audit each image with the road-marking check
+  MarkingOptions marking;
 };
 
 std::vector<AlignEvalRow> EvaluateAlignmentOnBundle(const std::string& bundle_dir,

@@ -4,8 +4,8 @@
 //
 // Development driver: `align_benchmark --bundle DIR [--perturb DEG M]
 // [--rpy ROLL PITCH YAW] [--max-images N] [--json FILE] [--hp SIGMA RADIUS]
-// [--wide DEG STEP] [--opt NAME VALUE]...` runs AlignImage on every image of a session bundle and
-// prints per-image errors against DIR/ground_truth/reference_poses.txt.
+// [--wide DEG STEP] [--markings] [--opt NAME VALUE]...` runs AlignImage on every image of a session
+// bundle and prints per-image errors against DIR/ground_truth/reference_poses.txt.
 #include <benchmark/benchmark.h>
 
 #include <algorithm>
@@ -20,6 +20,7 @@
 
 #include "engine/align/align_driver.h"
 #include "engine/align/alignment.h"
+#include "engine/align/road_markings.h"
 #include "engine/align/synthetic_scene.h"
 #include "engine/core/check.h"
 
@@ -85,6 +86,8 @@ int RunBundle(int argc, char** argv) {
       o.yaw_deg = std::atof(argv[++i]);
     } else if (a == "--max-images" && i + 1 < argc) {
       o.max_images = std::atoi(argv[++i]);
+    } else if (a == "--markings") {
+      o.markings = true;
     } else if (a == "--debug" && i + 1 < argc) {
       o.debug_dir = argv[++i];
     } else if (a == "--hp" && i + 2 < argc) {
@@ -162,8 +165,20 @@ int RunBundle(int argc, char** argv) {
         << ", \"rotation_error_before_deg\": " << r.rot_before_deg
         << ", \"translation_error_m\": " << r.trans_after_m
         << ", \"displacement_px\": " << r.disp_after_px
-        << ", \"displacement_before_px\": " << r.disp_before_px
-        << ", \"time_ms\": " << r.result.time_ms << "}";
+        << ", \"displacement_before_px\": " << r.disp_before_px << ", \"error_rot_cam_deg\": ["
+        << r.error_rot_cam_deg.x() << ", " << r.error_rot_cam_deg.y() << ", "
+        << r.error_rot_cam_deg.z() << "]"
+        << ", \"time_ms\": " << r.result.time_ms;
+      const MarkingAudit& m = r.markings;
+      if (m.valid)
+        j << ", \"markings\": {\"points\": " << m.points << ", \"ncc_start\": " << m.ncc_start
+          << ", \"ncc_reference\": " << m.ncc_reference << ", \"ncc_refined\": " << m.ncc_refined
+          << ", \"ncc_optimum\": " << m.ncc_optimum << ", \"optimum_rot_cam_deg\": ["
+          << m.optimum_rot_cam_deg.x() << ", " << m.optimum_rot_cam_deg.y() << ", "
+          << m.optimum_rot_cam_deg.z()
+          << "], \"optimum_to_reference_deg\": " << m.optimum_to_reference_deg
+          << ", \"optimum_to_refined_deg\": " << m.optimum_to_refined_deg << "}";
+      j << "}";
     }
     j << "]}\n";
   }

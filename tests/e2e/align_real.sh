@@ -24,7 +24,7 @@ DATA="$LIMNER_ROOT/tests/data/opencalib"
 
 refined=0
 for s in manual0 ours1 ours2 ours3; do
-  "$B" --bundle "$DATA/$s" --rpy 3 3 3 --json "$OUT/$s.json" >"$OUT/$s.log"
+  "$B" --bundle "$DATA/$s" --rpy 3 3 3 --markings --json "$OUT/$s.json" >"$OUT/$s.log"
   cut -c1-160 "$OUT/$s.log" | head -1
   st=$(json "$OUT/$s.json" "j['rows'][0]['status']")
   rot=$(json "$OUT/$s.json" "j['rows'][0]['rotation_error_deg']")
@@ -51,6 +51,31 @@ PY
 # Measured 0.254 (mean of manual0 0.140 and ours2 0.367): the target itself,
 # a margin of 0.046 deg.
 check "median real rotation error $med <= 0.3 deg (the target)" "$med <= 0.3"
+
+# The road-marking check (engine/align/road_markings.h), a cue the alignment
+# never uses: correlation of the ground points' LiDAR intensity with the
+# image's white top-hat. Measured (ncc at the reference -> at the refined
+# pose; the pitch/yaw that scores best near the reference, in the camera frame):
+#   manual0 0.652 -> 0.711, best at pitch +0.06 yaw -0.21 (refined: -0.04 / -0.13)
+#   ours1   0.240,          best at pitch -0.26 yaw +0.06 (kept coarse)
+#   ours2   0.355 -> 0.474, best at pitch -0.24 yaw  0.00 (refined: -0.25 / -0.02)
+#   ours3   0.728 -> 0.737, best at pitch  0.00 yaw -0.08 (refined: -0.06 / +0.01)
+# So where the refined pose is 0.14-0.37 deg from the reference, the paint
+# agrees with the refined pose, and ours1 and ours2 (two scans sharing one
+# published extrinsic) both put that extrinsic's pitch 0.25 deg off.
+mark() { json "$OUT/$1.json" "j['rows'][0]['markings']$2"; }
+for s in manual0 ours2; do
+  a=$(mark $s "['ncc_reference']") r=$(mark $s "['ncc_refined']")
+  check "$s markings agree better with the refined pose ($r) than with the reference ($a)" \
+    "$r > $a + 0.03"
+done
+for s in ours1 ours2; do
+  p=$(mark $s "['optimum_rot_cam_deg'][0]")
+  check "$s markings put the shared reference's pitch off by $p deg (measured -0.24..-0.26)" \
+    "-0.35 < $p < -0.15"
+done
+d=$(mark ours3 "['optimum_to_reference_deg']")
+check "ours3 markings agree with the reference within $d <= 0.15 deg (measured 0.075)" "$d <= 0.15"
 
 SYNTH="$OUT/synth"
 "$LIMNER_BIN/limner" synth --out "$SYNTH" --quiet

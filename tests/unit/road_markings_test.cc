@@ -1,0 +1,163 @@
+// The road-marking check on a rendered road: lane lines, a dashed centre
+// line and a crosswalk painted on a flat ground, seen by a level camera
+// 1.6 m above it (f = 1000 px, so 0.3 deg is 5 px), with a wall of bright stripes ahead that is not
+// ground.
+#include "engine/align/road_markings.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <vector>
+
+#include "tests/unit/expect_error.h"
+
+namespace limner {
+namespace {
+
+constexpr double kHeight = 1.6;
+
+// World: x forward, y left, z up; the ground is z = 0.
+bool Painted(double x, double y) {
+  if (x < 3 || x > 45) return false;
+  if (std::fabs(std::fabs(y) - 1.75) < 0.075) return true;                   // lane lines
+  if (std::fabs(y) < 0.075 && std::fmod(x, 9.0) < 3.0) return true;          // dashed centre
+  if (x > 12 && x < 18 && std::fabs(y) < 3 && std::fmod(x - 12, 1.0) < 0.5)  // crosswalk
+    return true;
+  return false;
+}
+
+struct Road {
+  Camera camera;
+  Rigid3d world_from_camera;
+  Scene scene;
+  std::vector<uint8_t> pixels;
+  int ground_points = 0;
+  ImageView view() const {
+    return ImageView{pixels.data(), camera.width, camera.height,
+                     static_cast<size_t>(camera.width) * 3};
+  }
+};
+
+Road MakeRoad() {
+  Road r;
+  r.camera.width = 640, r.camera.height = 480;
+  r.camera.fx = r.camera.fy = 1000, r.camera.cx = 320, r.camera.cy = 240;
+  r.camera.Finalize();
+  Eigen::Matrix3d R;  // columns: the camera's x (right), y (down), z (forward) in the world
+  R << 0, 0, 1, -1, 0, 0, 0, -1, 0;
+  r.world_from_camera = Rigid3d(Eigen::Quaterniond(R), Eigen::Vector3d(0, 0, kHeight));
+  auto add = [&](const Eigen::Vector3d& p, const Eigen::Vector3f& n, float intensity) {
+    r.scene.point_ids.push_back(static_cast<uint32_t>(r.scene.size()));
+    r.scene.positions.push_back(p.cast<float>());
+    r.scene.normals.push_back(n);
+    r.scene.spacing.push_back(0.08f);
+    r.scene.intensity.push_back(intensity);
+  };
+  for (double x = 3; x <= 40; x += 0.08)
+    for (double y = -5; y <= 5; y += 0.08) {
+      // A small deterministic texture on the asphalt, so intensity is not binary.
+      const float asphalt = 0.15f + 0.02f * static_cast<float>(std::sin(7 * x + 3 * y));
+      add(Eigen::Vector3d(x, y, 0), Eigen::Vector3f::UnitZ(), Painted(x, y) ? 1.0f : asphalt);
+      ++r.ground_points;
+    }
+  // A wall at x = 30 with bright vertical stripes: not ground, never selected.
+  for (double y = -5; y <= 5; y += 0.08)
+    for (double z = 0.1; z <= 3; z += 0.08)
+      add(Eigen::Vector3d(30, y, z), Eigen::Vector3f::UnitX(),
+          std::fmod(y + 5, 1.0) < 0.3 ? 1.0f : 0.2f);
+  // The image: paint where the pixel's ray meets the ground, a mid gray above.
+  r.pixels.assign(static_cast<size_t>(r.camera.width) * r.camera.height * 3, 150);
+  for (int v = 0; v < r.camera.height; ++v)
+    for (int u = 0; u < r.camera.width; ++u) {
+      const Eigen::Vector3d d = R * Eigen::Vector3d((u - r.camera.cx) / r.camera.fx,
+                                                    (v - r.camera.cy) / r.camera.fy, 1.0);
+      if (d.z() >= -1e-6) continue;
+      const double t = kHeight / -d.z();
+      const Eigen::Vector3d hit = r.world_from_camera.translation + t * d;
+      if (hit.x() > 29.9) continue;  // the wall (left mid gray)
+      const uint8_t g = Painted(hit.x(), hit.y()) ? 210 : 70;
+      uint8_t* px = &r.pixels[(static_cast<size_t>(v) * r.camera.width + u) * 3];
+      px[0] = px[1] = px[2] = g;
+    }
+  return r;
+}
+
+MarkingOptions TestOptions() {
+  MarkingOptions o;
+  o.tophat_px = 31;  // the crosswalk stripes are up to ~25 px tall in this 640x480 view
+  o.blur_px = 2;
+  return o;
+}
+
+Rigid3d Rotated(const Rigid3d& pose, double pitch_deg, double yaw_deg) {
+  const double k = M_PI / 180;
+  const Eigen::Quaterniond d(Eigen::AngleAxisd(pitch_deg * k, Eigen::Vector3d::UnitX()) *
+                             Eigen::AngleAxisd(yaw_deg * k, Eigen::Vector3d::UnitY()));
+  return Rigid3d(pose.rotation * d, pose.translation);
+}
+
+TEST(RoadMarkings, SelectsTheGroundOnly) {
+  const Road r = MakeRoad();
+  const MarkingPoints p = SelectMarkingPoints(r.scene, r.world_from_camera, TestOptions());
+  EXPECT_EQ(static_cast<int>(p.size()), r.ground_points);
+  for (const Eigen::Vector3d& w : p.world) ASSERT_NEAR(w.z(), 0.0, 1e-6);
+}
+
+TEST(RoadMarkings, ScoresTheTruePoseAboveNearbyOnes) {
+  const Road r = MakeRoad();
+  const MarkingOptions o = TestOptions();
+  MarkingImage image;
+  image.Build(r.view(), o);
+  const MarkingPoints p = SelectMarkingPoints(r.scene, r.world_from_camera, o);
+  const MarkingScore truth = ScoreMarkings(p, r.camera, r.world_from_camera, image, o);
+  ASSERT_TRUE(truth.valid);
+  EXPECT_GT(truth.ncc, 0.7);  // measured 0.78 (the asphalt texture is in the intensity only)
+  for (const auto& [pitch, yaw] : {std::pair{0.3, 0.0}, {-0.3, 0.0}, {0.0, 0.3}, {0.0, -0.3}}) {
+    const MarkingScore off =
+        ScoreMarkings(p, r.camera, Rotated(r.world_from_camera, pitch, yaw), image, o);
+    ASSERT_TRUE(off.valid);
+    EXPECT_LT(off.ncc, truth.ncc - 0.05) << "pitch " << pitch << " yaw " << yaw;
+  }
+}
+
+TEST(RoadMarkings, SearchReturnsToTheTrueRotation) {
+  const Road r = MakeRoad();
+  const MarkingOptions o = TestOptions();
+  MarkingImage image;
+  image.Build(r.view(), o);
+  const MarkingPoints p = SelectMarkingPoints(r.scene, r.world_from_camera, o);
+  const Rigid3d start = Rotated(r.world_from_camera, 0.3, -0.25);
+  const MarkingOptimum best = OptimizeMarkingRotation(p, r.camera, start, image, o);
+  ASSERT_TRUE(best.score.valid);
+  const double err =
+      RotationDistanceDeg(best.world_from_camera.rotation, r.world_from_camera.rotation);
+  std::printf("marking search from 0.39 deg off: %.4f deg off, ncc %.3f\n", err, best.score.ncc);
+  EXPECT_LT(err, 0.03);
+  EXPECT_EQ(best.world_from_camera.translation, start.translation);
+}
+
+TEST(RoadMarkings, TooFewGroundPointsGiveNoScore) {
+  Road r = MakeRoad();
+  const MarkingOptions o = TestOptions();
+  MarkingImage image;
+  image.Build(r.view(), o);
+  MarkingPoints p = SelectMarkingPoints(r.scene, r.world_from_camera, o);
+  p.world.resize(o.min_points - 1);
+  p.intensity.resize(o.min_points - 1);
+  EXPECT_FALSE(ScoreMarkings(p, r.camera, r.world_from_camera, image, o).valid);
+  // A map without intensity has nothing to correlate.
+  r.scene.intensity.clear();
+  EXPECT_EQ(SelectMarkingPoints(r.scene, r.world_from_camera, o).size(), 0u);
+}
+
+TEST(RoadMarkings, RejectsBadOptions) {
+  MarkingOptions o;
+  o.tophat_px = 30;
+  testing::ExpectErrorContains([&] { o.Validate(); }, {"tophat_px"});
+  o = MarkingOptions();
+  o.search_min_step_deg = 1.0;
+  testing::ExpectErrorContains([&] { o.Validate(); }, {"search_deg"});
+}
+
+}  // namespace
+}  // namespace limner
