@@ -96,7 +96,7 @@ void WriteMarkings(const std::string& path, const cv::Mat& img, const Scene& sce
                    const Camera& camera, const Rigid3d& ground_pose, const Rigid3d& pose,
                    const MarkingOptions& options) {
   const MarkingPoints points = SelectMarkingPoints(scene, ground_pose, options);
-  if (points.size() < 10) return;
+  if (points.size() == 0) return;
   std::vector<double> v = points.intensity;
   std::nth_element(v.begin(), v.begin() + v.size() * 9 / 10, v.end());
   const double bright = v[v.size() * 9 / 10];
@@ -106,7 +106,7 @@ void WriteMarkings(const std::string& path, const cv::Mat& img, const Scene& sce
     Eigen::Vector2d uv;
     if (!camera.Project(cw * points.world[i], &uv) || !camera.InImage(uv)) continue;
     const bool paint = points.intensity[i] > bright;
-    cv::circle(out, cv::Point(static_cast<int>(uv.x()), static_cast<int>(uv.y())), paint ? 2 : 1,
+    cv::circle(out, cv::Point(cvRound(uv.x()), cvRound(uv.y())), paint ? 2 : 1,
                paint ? cv::Scalar(0, 255, 255) : cv::Scalar(255, 0, 0), -1);
   }
   cv::imwrite(path, out);
@@ -125,13 +125,18 @@ MarkingAudit AuditMarkings(const Scene& scene, const Camera& camera, const cv::M
   MarkingImage image;
   image.Build(ImageView{img.data, img.cols, img.rows, img.step}, options);
   const MarkingPoints points = SelectMarkingPoints(scene, reference, options);
+  a.ground_points = static_cast<int>(points.size());
   const MarkingScore at_reference = ScoreMarkings(points, camera, reference, image, options);
   a.points = at_reference.points;
   if (!at_reference.valid) return a;
   a.valid = true;
   a.ncc_reference = at_reference.ncc;
-  a.ncc_start = ScoreMarkings(points, camera, start, image, options).ncc;
-  a.ncc_refined = ScoreMarkings(points, camera, refined, image, options).ncc;
+  const MarkingScore at_start = ScoreMarkings(points, camera, start, image, options);
+  const MarkingScore at_refined = ScoreMarkings(points, camera, refined, image, options);
+  a.start_valid = at_start.valid;
+  a.refined_valid = at_refined.valid;
+  a.ncc_start = at_start.ncc;
+  a.ncc_refined = at_refined.ncc;
   const MarkingOptimum best = OptimizeMarkingRotation(points, camera, reference, image, options);
   a.ncc_optimum = best.score.ncc;
   a.optimum_rot_cam_deg = RotCamDeg(reference, best.world_from_camera);
@@ -190,6 +195,7 @@ std::vector<AlignEvalRow> EvaluateAlignmentOnBundle(const std::string& dir,
     so.frustum_margin_px = options.frustum_margin_px;
     so.max_range_m = options.max_range_m;
     ExtractScene(geometry, &cloud.intensity, 0, camera, start, so, &scene);
+    Scene reference_scene;
     const cv::Mat img = cv::imread(im.path, cv::IMREAD_COLOR);
     LIMNER_CHECK(!img.empty(), "cannot read " << im.path);
     const ImageView view{img.data, img.cols, img.rows, img.step};
@@ -203,9 +209,14 @@ std::vector<AlignEvalRow> EvaluateAlignmentOnBundle(const std::string& dir,
       row.disp_before_px = MedianDisplacement(scene, camera, start, gt);
       row.disp_after_px = MedianDisplacement(scene, camera, row.result.world_from_camera, gt);
       row.error_rot_cam_deg = RotCamDeg(gt, row.result.world_from_camera);
-      if (options.markings)
-        row.markings = AuditMarkings(scene, camera, img, start, gt, row.result.world_from_camera,
-                                     options.marking);
+      if (options.markings) {
+        // Cut at the reference: the start's frustum can miss ground the
+        // reference sees (3 deg is ~110 px here, past the margin).
+        reference_scene = Scene();
+        ExtractScene(geometry, &cloud.intensity, 0, camera, gt, so, &reference_scene);
+        row.markings = AuditMarkings(reference_scene, camera, img, start, gt,
+                                     row.result.world_from_camera, options.marking);
+      }
     }
     if (!options.debug_dir.empty()) {
       fs::create_directories(options.debug_dir);
@@ -216,9 +227,9 @@ std::vector<AlignEvalRow> EvaluateAlignmentOnBundle(const std::string& dir,
         WriteIntensity(stem + "_intensity.png", img, scene, camera, ref->second);
       if (row.has_reference) WriteOverlay(stem + "_reference.png", img, scene, camera, ref->second);
       if (row.has_reference && options.markings) {
-        WriteMarkings(stem + "_markings_reference.png", img, scene, camera, ref->second,
+        WriteMarkings(stem + "_markings_reference.png", img, reference_scene, camera, ref->second,
                       ref->second, options.marking);
-        WriteMarkings(stem + "_markings_after.png", img, scene, camera, ref->second,
+        WriteMarkings(stem + "_markings_after.png", img, reference_scene, camera, ref->second,
                       row.result.world_from_camera, options.marking);
       }
     }
@@ -251,13 +262,14 @@ std::vector<AlignEvalRow> EvaluateAlignmentOnBundle(const std::string& dir,
         const MarkingAudit& m = row.markings;
         if (m.valid)
           *log << " | markings ncc start " << m.ncc_start << " reference " << m.ncc_reference
-               << " refined " << m.ncc_refined << " best " << m.ncc_optimum << " at rot_cam ["
-               << m.optimum_rot_cam_deg.x() << " " << m.optimum_rot_cam_deg.y() << " "
-               << m.optimum_rot_cam_deg.z() << "] deg (" << m.optimum_to_reference_deg
-               << " from reference, " << m.optimum_to_refined_deg << " from refined; " << m.points
-               << " ground points)";
+               << " refined " << (m.refined_valid ? m.ncc_refined : NAN) << " best "
+               << m.ncc_optimum << " at rot_cam [" << m.optimum_rot_cam_deg.x() << " "
+               << m.optimum_rot_cam_deg.y() << " " << m.optimum_rot_cam_deg.z() << "] deg ("
+               << m.optimum_to_reference_deg << " from reference, " << m.optimum_to_refined_deg
+               << " from refined; " << m.points << " ground points)";
         else if (options.markings)
-          *log << " | markings: too few ground points (" << m.points << ")";
+          *log << " | markings: no score at the reference (" << m.ground_points
+               << " ground points, " << m.points << " in the image, or no intensity contrast)";
       }
       *log << "\n";
       log->flush();

@@ -17,8 +17,9 @@ namespace limner {
 // reference: the score at the start, the reference and the refined pose, and
 // the rotation that scores best near the reference (translation held).
 struct MarkingAudit {
-  bool valid = false;
-  int points = 0;
+  bool valid = false;  // a score at the reference (the rest is meaningful only then)
+  bool start_valid = false, refined_valid = false;
+  int ground_points = 0, points = 0;  // ground points selected, and of those in the image
   double ncc_start = 0, ncc_reference = 0, ncc_refined = 0, ncc_optimum = 0;
   double optimum_to_reference_deg = 0, optimum_to_refined_deg = 0;
   Eigen::Vector3d optimum_rot_cam_deg = Eigen::Vector3d::Zero();  // from the reference

@@ -7,28 +7,38 @@
 
 namespace limner {
 
+namespace {
+// Points nearer than this to the camera plane are behind or at the lens.
+constexpr double kMinDepthM = 0.5;
+}  // namespace
+
 void MarkingOptions::Validate() const {
-  LIMNER_CHECK(tophat_px >= 3 && tophat_px % 2 == 1, "markings tophat_px must be odd and >= 3");
-  LIMNER_CHECK(blur_px >= 0, "markings blur_px must be >= 0");
-  LIMNER_CHECK(up_cos > 0 && up_cos <= 1, "markings up_cos must be in (0, 1]");
-  LIMNER_CHECK(min_points >= 10, "markings min_points must be >= 10");
-  LIMNER_CHECK(search_deg > 0 && search_min_step_deg > 0 && search_min_step_deg < search_deg,
-               "markings search_deg must be > search_min_step_deg > 0");
+  LIMNER_CHECK(tophat_px >= 3 && tophat_px % 2 == 1,
+               "markings tophat_px must be odd and >= 3, got " << tophat_px);
+  LIMNER_CHECK(blur_px >= 0, "markings blur_px must be >= 0, got " << blur_px);
+  LIMNER_CHECK(up_cos > 0 && up_cos <= 1, "markings up_cos must be in (0, 1], got " << up_cos);
+  LIMNER_CHECK(below_m >= 0, "markings below_m must be >= 0, got " << below_m);
+  LIMNER_CHECK(min_points >= 10, "markings min_points must be >= 10, got " << min_points);
+  // The search starts at a quarter of its range: a smaller minimum step
+  // leaves it nothing to do.
+  LIMNER_CHECK(search_deg > 0 && search_min_step_deg > 0 && search_min_step_deg <= search_deg / 4,
+               "markings search_min_step_deg must be in (0, search_deg / 4], got "
+                   << search_min_step_deg << " with search_deg " << search_deg);
 }
 
 void MarkingImage::Build(const ImageView& image, const MarkingOptions& options) {
   options.Validate();
   const cv::Mat bgr(image.height, image.width, CV_8UC3, const_cast<uint8_t*>(image.data),
                     image.step);
-  cv::Mat gray, tophat;
+  cv::Mat gray, tophat, f;
   cv::cvtColor(bgr, gray, cv::COLOR_BGR2GRAY);
   cv::morphologyEx(
       gray, tophat, cv::MORPH_TOPHAT,
       cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(options.tophat_px, options.tophat_px)));
-  cv::Mat f(image.height, image.width, CV_32F);
   tophat.convertTo(f, CV_32F);
   if (options.blur_px > 0) cv::GaussianBlur(f, f, cv::Size(0, 0), options.blur_px);
-  width_ = image.width, height_ = image.height;
+  width_ = image.width;
+  height_ = image.height;
   data_.assign(f.begin<float>(), f.end<float>());
 }
 
@@ -36,13 +46,16 @@ MarkingPoints SelectMarkingPoints(const Scene& scene, const Rigid3d& world_from_
                                   const MarkingOptions& options) {
   options.Validate();
   MarkingPoints out;
-  if (scene.intensity.size() != scene.size()) return out;
+  if (scene.intensity.size() != scene.size() || scene.normals.size() != scene.size()) return out;
   // Camera y points down in the image, so -y is the camera's up.
   const Eigen::Vector3d up = world_from_camera.rotation * Eigen::Vector3d(0, -1, 0);
   const Eigen::Vector3d centre = world_from_camera.translation;
   for (size_t i = 0; i < scene.size(); ++i) {
+    // Unoriented normals (either sign is ground); a zero normal is one the
+    // geometry could not determine, so the point's surface is unknown.
     const Eigen::Vector3d n = scene.normals[i].cast<double>();
-    if (std::fabs(n.dot(up)) < options.up_cos * n.norm()) continue;
+    const double length = n.norm();
+    if (length == 0 || std::fabs(n.dot(up)) < options.up_cos * length) continue;
     const Eigen::Vector3d p = scene.origin + scene.positions[i].cast<double>();
     if ((p - centre).dot(up) > -options.below_m) continue;
     out.world.push_back(p);
@@ -54,6 +67,7 @@ MarkingPoints SelectMarkingPoints(const Scene& scene, const Rigid3d& world_from_
 MarkingScore ScoreMarkings(const MarkingPoints& points, const Camera& camera,
                            const Rigid3d& world_from_camera, const MarkingImage& image,
                            const MarkingOptions& options) {
+  options.Validate();
   MarkingScore s;
   const Rigid3d camera_from_world = world_from_camera.Inverse();
   double sx = 0, sy = 0, sxx = 0, syy = 0, sxy = 0;
@@ -61,7 +75,7 @@ MarkingScore ScoreMarkings(const MarkingPoints& points, const Camera& camera,
   for (size_t i = 0; i < points.size(); ++i) {
     const Eigen::Vector3d p = camera_from_world * points.world[i];
     Eigen::Vector2d uv;
-    if (p.z() <= 0.5 || !camera.Project(p, &uv)) continue;
+    if (p.z() <= kMinDepthM || !camera.Project(p, &uv)) continue;
     if (uv.x() < 0 || uv.y() < 0 || uv.x() > image.width() - 2 || uv.y() > image.height() - 2)
       continue;
     // Bilinear: the score must move smoothly for the search to converge.
@@ -70,7 +84,11 @@ MarkingScore ScoreMarkings(const MarkingPoints& points, const Camera& camera,
     const double v = (1 - fy) * ((1 - fx) * image.at(x, y) + fx * image.at(x + 1, y)) +
                      fy * ((1 - fx) * image.at(x, y + 1) + fx * image.at(x + 1, y + 1));
     const double u = points.intensity[i];
-    sx += u, sy += v, sxx += u * u, syy += v * v, sxy += u * v;
+    sx += u;
+    sy += v;
+    sxx += u * u;
+    syy += v * v;
+    sxy += u * v;
     ++n;
   }
   s.points = n;
@@ -102,7 +120,7 @@ MarkingOptimum OptimizeMarkingRotation(const MarkingPoints& points, const Camera
   // search is enough and needs no derivatives.
   for (double step = options.search_deg / 4; step >= options.search_min_step_deg;) {
     bool moved = false;
-    for (int axis = 0; axis < (options.search_roll ? 3 : 2); ++axis)
+    for (int axis = 0; axis < (options.search_roll ? 3 : 2); ++axis) {
       for (int sign = -1; sign <= 1; sign += 2) {
         Eigen::Vector3d c = w;
         c[axis] += sign * step;
@@ -115,6 +133,7 @@ MarkingOptimum OptimizeMarkingRotation(const MarkingPoints& points, const Camera
           moved = true;
         }
       }
+    }
     if (!moved) step /= 2;
   }
   return best;

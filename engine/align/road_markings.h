@@ -68,7 +68,7 @@ MarkingScore ScoreMarkings(const MarkingPoints& points, const Camera& camera,
                            const Rigid3d& world_from_camera, const MarkingImage& image,
                            const MarkingOptions& options);
 
-// The rotation (camera frame, within search_deg of `start`) that maximizes
+// The rotation (camera frame, each axis within search_deg of `start`) that maximizes
 // the score, translation held: a pattern search with a halving step.
 struct MarkingOptimum {
   MarkingScore score;

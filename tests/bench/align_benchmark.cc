@@ -117,6 +117,10 @@ int RunBundle(int argc, char** argv) {
         al.edge_trust_inliers[0] = v;
       } else if (name == "edge_trust_hi") {
         al.edge_trust_inliers[1] = v;
+      } else if (name == "marking_tophat_px") {
+        o.marking.tophat_px = static_cast<int>(v);
+      } else if (name == "marking_blur_px") {
+        o.marking.blur_px = v;
       } else {
         std::cerr << "unknown option " << name << "\n";
         return 2;
@@ -170,14 +174,20 @@ int RunBundle(int argc, char** argv) {
         << r.error_rot_cam_deg.z() << "]"
         << ", \"time_ms\": " << r.result.time_ms;
       const MarkingAudit& m = r.markings;
-      if (m.valid)
-        j << ", \"markings\": {\"points\": " << m.points << ", \"ncc_start\": " << m.ncc_start
-          << ", \"ncc_reference\": " << m.ncc_reference << ", \"ncc_refined\": " << m.ncc_refined
-          << ", \"ncc_optimum\": " << m.ncc_optimum << ", \"optimum_rot_cam_deg\": ["
-          << m.optimum_rot_cam_deg.x() << ", " << m.optimum_rot_cam_deg.y() << ", "
-          << m.optimum_rot_cam_deg.z()
-          << "], \"optimum_to_reference_deg\": " << m.optimum_to_reference_deg
-          << ", \"optimum_to_refined_deg\": " << m.optimum_to_refined_deg << "}";
+      if (o.markings && r.has_reference) {
+        j << ", \"markings\": {\"valid\": " << (m.valid ? "true" : "false")
+          << ", \"ground_points\": " << m.ground_points << ", \"points\": " << m.points;
+        if (m.valid)
+          j << ", \"ncc_start\": " << (m.start_valid ? m.ncc_start : 0)
+            << ", \"ncc_reference\": " << m.ncc_reference
+            << ", \"refined_valid\": " << (m.refined_valid ? "true" : "false")
+            << ", \"ncc_refined\": " << m.ncc_refined << ", \"ncc_optimum\": " << m.ncc_optimum
+            << ", \"optimum_rot_cam_deg\": [" << m.optimum_rot_cam_deg.x() << ", "
+            << m.optimum_rot_cam_deg.y() << ", " << m.optimum_rot_cam_deg.z()
+            << "], \"optimum_to_reference_deg\": " << m.optimum_to_reference_deg
+            << ", \"optimum_to_refined_deg\": " << m.optimum_to_refined_deg;
+        j << "}";
+      }
       j << "}";
     }
     j << "]}\n";

@@ -64,6 +64,9 @@ check "median real rotation error $med <= 0.3 deg (the target)" "$med <= 0.3"
 # agrees with the refined pose, and ours1 and ours2 (two scans sharing one
 # published extrinsic) both put that extrinsic's pitch 0.25 deg off.
 mark() { json "$OUT/$1.json" "j['rows'][0]['markings']$2"; }
+for s in manual0 ours1 ours2 ours3; do
+  check "$s has a marking score at the reference" "$(mark $s "['valid']") == True"
+done
 for s in manual0 ours2; do
   a=$(mark $s "['ncc_reference']") r=$(mark $s "['ncc_refined']")
   check "$s markings agree better with the refined pose ($r) than with the reference ($a)" \

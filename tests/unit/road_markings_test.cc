@@ -7,6 +7,8 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
+#include <utility>
 #include <vector>
 
 #include "tests/unit/expect_error.h"
@@ -40,8 +42,11 @@ struct Road {
 
 Road MakeRoad() {
   Road r;
-  r.camera.width = 640, r.camera.height = 480;
-  r.camera.fx = r.camera.fy = 1000, r.camera.cx = 320, r.camera.cy = 240;
+  r.camera.width = 640;
+  r.camera.height = 480;
+  r.camera.fx = r.camera.fy = 1000;
+  r.camera.cx = 320;
+  r.camera.cy = 240;
   r.camera.Finalize();
   Eigen::Matrix3d R;  // columns: the camera's x (right), y (down), z (forward) in the world
   R << 0, 0, 1, -1, 0, 0, 0, -1, 0;
@@ -84,7 +89,7 @@ Road MakeRoad() {
 
 MarkingOptions TestOptions() {
   MarkingOptions o;
-  o.tophat_px = 31;  // the crosswalk stripes are up to ~25 px tall in this 640x480 view
+  o.tophat_px = 31;  // wider than the widest stripe: the near lane lines, ~22 px
   o.blur_px = 2;
   return o;
 }
@@ -96,19 +101,44 @@ Rigid3d Rotated(const Rigid3d& pose, double pitch_deg, double yaw_deg) {
   return Rigid3d(pose.rotation * d, pose.translation);
 }
 
+// The road with its image side built and its ground points chosen at the
+// true pose.
+struct Prepared {
+  Road r = MakeRoad();
+  MarkingOptions o = TestOptions();
+  MarkingImage image;
+  MarkingPoints p;
+  Prepared() {
+    image.Build(r.view(), o);
+    p = SelectMarkingPoints(r.scene, r.world_from_camera, o);
+  }
+};
+
 TEST(RoadMarkings, SelectsTheGroundOnly) {
-  const Road r = MakeRoad();
+  Road r = MakeRoad();
+  // Ground-facing but not ground: a point with a downward normal (the sign
+  // is free) stays, a roof level with the camera, a point whose normal is
+  // unknown (zero) and the wall's points go.
+  auto add = [&](const Eigen::Vector3d& p, const Eigen::Vector3f& n) {
+    r.scene.point_ids.push_back(static_cast<uint32_t>(r.scene.size()));
+    r.scene.positions.push_back(p.cast<float>());
+    r.scene.normals.push_back(n);
+    r.scene.spacing.push_back(0.08f);
+    r.scene.intensity.push_back(1.0f);
+  };
+  add(Eigen::Vector3d(8, 0.5, 0), -Eigen::Vector3f::UnitZ());
+  add(Eigen::Vector3d(8, 0.5, kHeight - 0.5), Eigen::Vector3f::UnitZ());
+  add(Eigen::Vector3d(8, 0.6, 0), Eigen::Vector3f::Zero());
   const MarkingPoints p = SelectMarkingPoints(r.scene, r.world_from_camera, TestOptions());
-  EXPECT_EQ(static_cast<int>(p.size()), r.ground_points);
+  EXPECT_EQ(static_cast<int>(p.size()), r.ground_points + 1);
   for (const Eigen::Vector3d& w : p.world) ASSERT_NEAR(w.z(), 0.0, 1e-6);
+  for (const Eigen::Vector3d& w : p.world)
+    ASSERT_FALSE(w.x() == 8 && std::fabs(w.y() - 0.6) < 1e-6);
 }
 
 TEST(RoadMarkings, ScoresTheTruePoseAboveNearbyOnes) {
-  const Road r = MakeRoad();
-  const MarkingOptions o = TestOptions();
-  MarkingImage image;
-  image.Build(r.view(), o);
-  const MarkingPoints p = SelectMarkingPoints(r.scene, r.world_from_camera, o);
+  Prepared f;
+  auto& [r, o, image, p] = f;
   const MarkingScore truth = ScoreMarkings(p, r.camera, r.world_from_camera, image, o);
   ASSERT_TRUE(truth.valid);
   EXPECT_GT(truth.ncc, 0.7);  // measured 0.78 (the asphalt texture is in the intensity only)
@@ -121,27 +151,39 @@ TEST(RoadMarkings, ScoresTheTruePoseAboveNearbyOnes) {
 }
 
 TEST(RoadMarkings, SearchReturnsToTheTrueRotation) {
-  const Road r = MakeRoad();
-  const MarkingOptions o = TestOptions();
-  MarkingImage image;
-  image.Build(r.view(), o);
-  const MarkingPoints p = SelectMarkingPoints(r.scene, r.world_from_camera, o);
+  Prepared f;
+  auto& [r, o, image, p] = f;
   const Rigid3d start = Rotated(r.world_from_camera, 0.3, -0.25);
   const MarkingOptimum best = OptimizeMarkingRotation(p, r.camera, start, image, o);
   ASSERT_TRUE(best.score.valid);
   const double err =
       RotationDistanceDeg(best.world_from_camera.rotation, r.world_from_camera.rotation);
   std::printf("marking search from 0.39 deg off: %.4f deg off, ncc %.3f\n", err, best.score.ncc);
-  EXPECT_LT(err, 0.03);
+  EXPECT_LT(err, 0.03);  // measured 0.0125
   EXPECT_EQ(best.world_from_camera.translation, start.translation);
+  // With roll searched too, from a start also rolled 0.3 deg.
+  MarkingOptions with_roll = o;
+  with_roll.search_roll = true;
+  const Rigid3d rolled(start.rotation * Eigen::Quaterniond(Eigen::AngleAxisd(
+                                            0.3 * M_PI / 180, Eigen::Vector3d::UnitZ())),
+                       start.translation);
+  const MarkingOptimum best3 = OptimizeMarkingRotation(p, r.camera, rolled, image, with_roll);
+  const double err3 =
+      RotationDistanceDeg(best3.world_from_camera.rotation, r.world_from_camera.rotation);
+  std::printf("with roll, from 0.49 deg off: %.4f deg off\n", err3);
+  EXPECT_LT(err3, 0.05);
+  // A search bounded below the start's offset stops at the bound.
+  MarkingOptions narrow = o;
+  narrow.search_deg = 0.1;
+  narrow.search_min_step_deg = 0.01;
+  const MarkingOptimum bounded = OptimizeMarkingRotation(p, r.camera, start, image, narrow);
+  EXPECT_LE(RotationDistanceDeg(bounded.world_from_camera.rotation, start.rotation),
+            0.1 * std::sqrt(2.0) + 1e-9);
 }
 
 TEST(RoadMarkings, TooFewGroundPointsGiveNoScore) {
-  Road r = MakeRoad();
-  const MarkingOptions o = TestOptions();
-  MarkingImage image;
-  image.Build(r.view(), o);
-  MarkingPoints p = SelectMarkingPoints(r.scene, r.world_from_camera, o);
+  Prepared f;
+  auto& [r, o, image, p] = f;
   p.world.resize(o.min_points - 1);
   p.intensity.resize(o.min_points - 1);
   EXPECT_FALSE(ScoreMarkings(p, r.camera, r.world_from_camera, image, o).valid);
@@ -153,10 +195,13 @@ TEST(RoadMarkings, TooFewGroundPointsGiveNoScore) {
 TEST(RoadMarkings, RejectsBadOptions) {
   MarkingOptions o;
   o.tophat_px = 30;
-  testing::ExpectErrorContains([&] { o.Validate(); }, {"tophat_px"});
+  testing::ExpectErrorContains([&] { o.Validate(); }, {"tophat_px", "30"});
   o = MarkingOptions();
-  o.search_min_step_deg = 1.0;
-  testing::ExpectErrorContains([&] { o.Validate(); }, {"search_deg"});
+  o.search_min_step_deg = 0.2;  // above search_deg / 4: the search would not start
+  testing::ExpectErrorContains([&] { o.Validate(); }, {"search_min_step_deg", "0.2"});
+  o = MarkingOptions();
+  o.below_m = -1;
+  testing::ExpectErrorContains([&] { o.Validate(); }, {"below_m", "-1"});
 }
 
 }  // namespace
