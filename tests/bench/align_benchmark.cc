@@ -121,6 +121,8 @@ int RunBundle(int argc, char** argv) {
         o.marking.tophat_px = static_cast<int>(v);
       } else if (name == "marking_blur_px") {
         o.marking.blur_px = v;
+      } else if (name == "marking_search_roll") {
+        o.marking.search_roll = v != 0;
       } else {
         std::cerr << "unknown option " << name << "\n";
         return 2;

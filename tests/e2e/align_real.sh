@@ -82,8 +82,23 @@ check "ours3 markings agree with the reference within $d <= 0.15 deg (measured 0
 
 SYNTH="$OUT/synth"
 "$LIMNER_BIN/limner" synth --out "$SYNTH" --quiet
-"$B" --bundle "$SYNTH" --perturb 5 0.3 --json "$OUT/synth_5deg.json" >"$OUT/synth_5deg.log"
+"$B" --bundle "$SYNTH" --perturb 5 0.3 --markings --json "$OUT/synth_5deg.json" \
+  >"$OUT/synth_5deg.log"
 tail -1 "$OUT/synth_5deg.log"
+# Where the true poses are known, the marking check must find them: the
+# synthetic street has painted lanes and crosswalks. Measured over the 40
+# images: median 0.019 deg (the search's finest step), 90th percentile
+# 0.056, worst 0.168; the real references above sit 0.21-0.26 deg away.
+read -r med_mark max_mark < <(python3 - "$OUT/synth_5deg.json" <<'PY'
+import json, sys
+v = sorted(r["markings"]["optimum_to_reference_deg"] for r in json.load(open(sys.argv[1]))["rows"]
+           if r["markings"]["valid"])
+print(v[len(v) // 2] if len(v) >= 30 else 99, v[-1] if v else 99)
+PY
+)
+check "synthetic: marking optimum median $med_mark deg from the true pose <= 0.05 (>= 30 scored)" \
+  "$med_mark <= 0.05"
+check "synthetic: marking optimum at worst $max_mark deg from the true pose <= 0.25" "$max_mark <= 0.25"
 good=$(json "$OUT/synth_5deg.json" "j['refined_within_0_3_deg'] / j['images']")
 # Target 0.9, measured 0.925 (37 of 40; 0.95 before the high-pass NID); the
 # margin here is 5 images.
