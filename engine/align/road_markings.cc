@@ -105,13 +105,6 @@ MarkingOptimum OptimizeMarkingRotation(const MarkingPoints& points, const Camera
                                        const MarkingOptions& options) {
   options.Validate();
   const double k = M_PI / 180.0;
-  auto pose_at = [&](const Eigen::Vector3d& w_deg) {
-    const double a = w_deg.norm() * k;
-    const Eigen::Quaterniond d = a > 0
-                                     ? Eigen::Quaterniond(Eigen::AngleAxisd(a, w_deg.normalized()))
-                                     : Eigen::Quaterniond::Identity();
-    return Rigid3d(start.rotation * d, start.translation);
-  };
   Eigen::Vector3d w = Eigen::Vector3d::Zero();
   MarkingOptimum best{ScoreMarkings(points, camera, start, image, options), start};
   if (!best.score.valid) return best;
@@ -125,7 +118,7 @@ MarkingOptimum OptimizeMarkingRotation(const MarkingPoints& points, const Camera
         Eigen::Vector3d c = w;
         c[axis] += sign * step;
         if (c.cwiseAbs().maxCoeff() > options.search_deg) continue;
-        const Rigid3d pose = pose_at(c);
+        const Rigid3d pose = PerturbCameraPose(start, c * k, Eigen::Vector3d::Zero());
         const MarkingScore s = ScoreMarkings(points, camera, pose, image, options);
         if (s.valid && s.ncc > best.score.ncc) {
           best = {s, pose};
