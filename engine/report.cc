@@ -17,25 +17,44 @@ nlohmann::json PoseJson(const Rigid3d& pose) {
 
 // What the refinement saw and decided, so a rejected one can be diagnosed.
 nlohmann::json AlignmentJson(const AlignResult& a) {
-  return {{"status", a.status},
-          {"reason", a.reason},
-          {"reprojection_error_px", a.reprojection_error_px},
-          {"score_before", a.score_before},
-          {"score_after", a.score_after},
-          {"nid_before", a.nid_before},
-          {"nid_after", a.nid_after},
-          {"edge_points", a.edge_points},
-          {"depth_edge_points", a.depth_edge_points},
-          {"intensity_edge_points", a.intensity_edge_points},
-          {"image_edge_pixels", a.image_edge_pixels},
-          {"inlier_fraction", a.inlier_fraction},
-          {"condition", a.condition},
-          {"time_ms",
-           {{"total", a.time_ms},
-            {"edges", a.time_edges_ms},
-            {"search", a.time_search_ms},
-            {"refine", a.time_refine_ms},
-            {"nid", a.time_nid_ms}}}};
+  nlohmann::json j = {{"status", a.status},
+                      {"method", a.method},
+                      {"reason", a.reason},
+                      {"reprojection_error_px", a.reprojection_error_px},
+                      {"score_before", a.score_before},
+                      {"score_after", a.score_after},
+                      {"nid_before", a.nid_before},
+                      {"nid_after", a.nid_after},
+                      {"edge_points", a.edge_points},
+                      {"depth_edge_points", a.depth_edge_points},
+                      {"intensity_edge_points", a.intensity_edge_points},
+                      {"image_edge_pixels", a.image_edge_pixels},
+                      {"inlier_fraction", a.inlier_fraction},
+                      {"condition", a.condition},
+                      {"time_ms",
+                       {{"total", a.time_ms},
+                        {"edges", a.time_edges_ms},
+                        {"search", a.time_search_ms},
+                        {"refine", a.time_refine_ms},
+                        {"nid", a.time_nid_ms}}}};
+  if (a.road_tried) {
+    // The road-structure fallback (engine/align/road_structure.h).
+    const RoadStructureResult& q = a.road;
+    j["road"] = {{"accepted", q.accepted},
+                 {"reason", q.reason},
+                 {"score_start", q.score_start},
+                 {"score", q.score},
+                 {"distinct_basin_score", q.runner_up},
+                 {"paint_ncc", q.paint_ncc},
+                 {"pole_z", q.pole_z},
+                 {"roll_image_deg", q.roll_image_deg},
+                 {"roll_pose_deg", q.roll_pose_deg},
+                 {"ground_points", q.ground_points},
+                 {"pole_points", q.pole_points},
+                 {"vertical_segments", q.vertical_segments},
+                 {"time_ms", q.time_ms}};
+  }
+  return j;
 }
 
 // What the joint photometric step saw and decided for one image.
@@ -120,6 +139,24 @@ ImageResult ImageResultFromJson(const std::string& text, const std::string& sour
     a.world_from_camera = PoseFromExact(aj.at("world_from_camera"));
     a.status = aj.at("status").get<std::string>();
     a.reason = aj.at("reason").get<std::string>();
+    a.method = aj.value("method", "");
+    if (aj.contains("road")) {
+      const nlohmann::json& q = aj.at("road");
+      a.road_tried = true;
+      a.road.accepted = q.at("accepted").get<bool>();
+      a.road.reason = q.at("reason").get<std::string>();
+      a.road.score_start = q.at("score_start").get<double>();
+      a.road.score = q.at("score").get<double>();
+      a.road.runner_up = q.at("distinct_basin_score").get<double>();
+      a.road.paint_ncc = q.at("paint_ncc").get<double>();
+      a.road.pole_z = q.at("pole_z").get<double>();
+      a.road.roll_image_deg = q.at("roll_image_deg").get<double>();
+      a.road.roll_pose_deg = q.at("roll_pose_deg").get<double>();
+      a.road.ground_points = q.at("ground_points").get<int>();
+      a.road.pole_points = q.at("pole_points").get<int>();
+      a.road.vertical_segments = q.at("vertical_segments").get<int>();
+      a.road.time_ms = q.at("time_ms").get<double>();
+    }
     a.reprojection_error_px = aj.at("reprojection_error_px").get<double>();
     a.score_before = aj.at("score_before").get<double>();
     a.score_after = aj.at("score_after").get<double>();

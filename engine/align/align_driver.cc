@@ -247,6 +247,16 @@ std::vector<AlignEvalRow> EvaluateAlignmentOnBundle(const std::string& dir,
            << ", search " << r.time_search_ms << ", refine " << r.time_refine_ms << ", nid "
            << r.time_nid_ms << "/" << r.nid_evaluations << ") scene " << scene.size()
            << (r.reason.empty() ? "" : " | " + r.reason);
+      if (r.road_tried) {
+        const RoadStructureResult& q = r.road;
+        *log << std::setprecision(3) << " | road " << (q.accepted ? "accepted" : "rejected")
+             << " score " << q.score_start << " -> " << q.score << " (distinct basin "
+             << q.runner_up << ") paint " << q.paint_ncc << " poles " << q.pole_z << " roll image "
+             << q.roll_image_deg << " pose " << q.roll_pose_deg << " (" << q.ground_points
+             << " ground, " << q.pole_points << " pole points, " << q.vertical_segments
+             << " vertical segments, " << q.evaluations << " evaluations, " << std::setprecision(1)
+             << q.time_ms << " ms)";
+      }
       if (row.has_reference) {
         *log << std::setprecision(3) << " | stages";
         for (const auto& [stage, pose] : r.stage_poses)

@@ -49,6 +49,8 @@ void AlignOptions::Validate() const {
                "nid_edge_weight and nid_fine_edge_weight must be >= 0");
   LIMNER_CHECK(edge_trust_inliers[0] >= 0 && edge_trust_inliers[1] > edge_trust_inliers[0],
                "edge_trust_inliers must be increasing and >= 0");
+  LIMNER_CHECK(road_min_error_px >= 0, "road_min_error_px must be >= 0, got " << road_min_error_px);
+  if (road_fallback) road.Validate();
 }
 
 namespace {
@@ -675,9 +677,31 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
       std::max(10.0, Chamfer(e0, start, camera, full, 30.0, options.inlier_gate_px).rms_clipped);
   auto reject = [&](const std::string& why) {
     result.status = "coarse";
+    result.method.clear();
     result.reason = why;
     result.world_from_camera = coarse_world_from_camera;
     result.reprojection_error_px = start_error;
+    if (options.road_fallback && scene.intensity.size() == scene.size() && scene.size() > 0) {
+      result.road_tried = true;
+      result.road =
+          AlignRoadStructure(scene, camera, coarse_world_from_camera, image, options.road);
+      if (result.road.accepted) {
+        result.status = "refined";
+        result.method = "road";
+        result.reason.clear();
+        result.world_from_camera = result.road.world_from_camera;
+        const Pose P = FromWorldFromCamera(result.world_from_camera, scene.origin);
+        const EdgeSet er = Extract(scene, camera, P, lo);
+        const ChamferStats cs = Chamfer(er, P, camera, full, 30.0, options.inlier_gate_px);
+        result.score_after =
+            Chamfer(er, P, camera, full, kScoreClip, options.inlier_gate_px).mean_clipped;
+        result.inlier_fraction = cs.inlier_fraction;
+        result.reprojection_error_px = std::max(options.road_min_error_px, cs.rms_clipped);
+        result.stage_poses.emplace_back("road", result.world_from_camera);
+      } else {
+        result.reason += "; road structure: " + result.road.reason;
+      }
+    }
     result.time_ms = MsSince(t_start);
     return result;
   };
@@ -1024,6 +1048,7 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
     return reject(s.str());
   }
   result.status = "refined";
+  result.method = "edges";
   result.reason.clear();
   result.world_from_camera = ToWorldFromCamera(T, scene.origin);
   result.reprojection_error_px = after.inlier_rms;

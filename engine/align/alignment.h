@@ -7,6 +7,7 @@
 #include <utility>
 #include <vector>
 
+#include "engine/align/road_structure.h"
 #include "engine/core/camera.h"
 #include "engine/core/rigid3.h"
 #include "engine/image_view.h"
@@ -89,13 +90,26 @@ struct AlignOptions {
   // 0.87-0.90.
   int edge_only_min_edge_points = 300;
   double edge_only_min_inlier_fraction = 0.85;
+  // When the edges and the photometric score are rejected, a street image
+  // whose scene has intensity is tried once more on road paint, poles and
+  // the image's vertical (road_structure.h); an accepted result is
+  // `refined` with method "road" and a reprojection error of at least
+  // road_min_error_px (the edges' RMS at that pose), so its colors lose to
+  // any edge-refined image in the reliability merge.
+  bool road_fallback = true;
+  double road_min_error_px = 10.0;
+  RoadStructureOptions road;
   void Validate() const;
 };
 
 struct AlignResult {
-  Rigid3d world_from_camera;                 // refined, or the start when rejected
-  std::string status = "coarse";             // "refined" when accepted
-  std::string reason;                        // why it was rejected (empty when refined)
+  Rigid3d world_from_camera;      // refined, or the start when rejected
+  std::string status = "coarse";  // "refined" when accepted
+  std::string reason;             // why it was rejected (empty when refined)
+  std::string
+      method;  // "edges" (edges + photometric) or "road" (the road fallback); empty if coarse
+  bool road_tried = false;
+  RoadStructureResult road;                  // the fallback's figures when road_tried
   double reprojection_error_px = 0;          // robust RMS point-to-edge distance, full resolution
   double score_before = 0, score_after = 0;  // alignment cost at start and end (lower is better)
   int edge_points = 0;

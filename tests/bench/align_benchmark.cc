@@ -174,7 +174,18 @@ int RunBundle(int argc, char** argv) {
         << ", \"displacement_before_px\": " << r.disp_before_px << ", \"error_rot_cam_deg\": ["
         << r.error_rot_cam_deg.x() << ", " << r.error_rot_cam_deg.y() << ", "
         << r.error_rot_cam_deg.z() << "]"
-        << ", \"time_ms\": " << r.result.time_ms;
+        << ", \"time_ms\": " << r.result.time_ms << ", \"method\": \"" << r.result.method << "\"";
+      if (r.result.road_tried) {
+        const RoadStructureResult& q = r.result.road;
+        j << ", \"road\": {\"accepted\": " << (q.accepted ? "true" : "false")
+          << ", \"score_start\": " << q.score_start << ", \"score\": " << q.score
+          << ", \"distinct_basin\": " << q.runner_up << ", \"paint_ncc\": " << q.paint_ncc
+          << ", \"pole_z\": " << q.pole_z << ", \"roll_image_deg\": " << q.roll_image_deg
+          << ", \"roll_pose_deg\": " << q.roll_pose_deg
+          << ", \"ground_points\": " << q.ground_points << ", \"pole_points\": " << q.pole_points
+          << ", \"vertical_segments\": " << q.vertical_segments << ", \"time_ms\": " << q.time_ms
+          << "}";
+      }
       const MarkingAudit& m = r.markings;
       if (o.markings && r.has_reference) {
         j << ", \"markings\": {\"valid\": " << (m.valid ? "true" : "false")

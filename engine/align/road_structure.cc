@@ -1,0 +1,215 @@
+#include "engine/align/road_structure.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <sstream>
+#include <unordered_map>
+
+#include "engine/core/check.h"
+
+namespace limner {
+
+void RoadStructureOptions::Validate() const {
+  LIMNER_CHECK(search_deg > 0 && grid_step_deg > 0 && grid_step_deg <= search_deg,
+               "road search_deg and grid_step_deg must be > 0 with grid_step_deg <= search_deg, "
+               "got "
+                   << search_deg << ", " << grid_step_deg);
+  LIMNER_CHECK(min_step_deg > 0 && min_step_deg < grid_step_deg,
+               "road min_step_deg must be in (0, grid_step_deg), got " << min_step_deg);
+  LIMNER_CHECK(polish_candidates >= 1, "road polish_candidates must be >= 1");
+  LIMNER_CHECK(max_ground_points >= markings.min_points && max_pole_points >= 1,
+               "road max_ground_points must be >= markings.min_points ("
+                   << markings.min_points << ") and max_pole_points >= 1, got " << max_ground_points
+                   << ", " << max_pole_points);
+  LIMNER_CHECK(local_median_m >= 0 && pole_weight >= 0 && roll_weight >= 0 && roll_sigma_deg > 0,
+               "road local_median_m, pole_weight, roll_weight must be >= 0 and roll_sigma_deg > 0");
+  LIMNER_CHECK(min_gain >= 0 && min_margin >= 0 && distinct_deg > 0,
+               "road min_gain, min_margin must be >= 0 and distinct_deg > 0");
+  markings.Validate();
+  vertical.Validate();
+}
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+// Each ground point's intensity minus the median of the ground points in the
+// 3x3 cells of `cell` around it: paint stays bright against its own asphalt
+// whatever the surface and the range do to the raw values.
+void SubtractLocalMedian(const Eigen::Vector3d& up, double cell, MarkingPoints* points) {
+  if (cell <= 0 || points->size() == 0) return;
+  const Eigen::Vector3d e1 = up.unitOrthogonal(), e2 = up.cross(e1);
+  auto key = [&](const Eigen::Vector3d& p, int da, int db) {
+    const int64_t a = static_cast<int64_t>(std::floor(p.dot(e1) / cell)) + da;
+    const int64_t b = static_cast<int64_t>(std::floor(p.dot(e2) / cell)) + db;
+    return (a << 32) ^ (b & 0xffffffffLL);
+  };
+  std::unordered_map<int64_t, std::vector<double>> cells;
+  for (size_t i = 0; i < points->size(); ++i)
+    cells[key(points->world[i], 0, 0)].push_back(points->intensity[i]);
+  std::vector<double> out(points->size()), around;
+  for (size_t i = 0; i < points->size(); ++i) {
+    around.clear();
+    for (int da = -1; da <= 1; ++da)
+      for (int db = -1; db <= 1; ++db) {
+        auto it = cells.find(key(points->world[i], da, db));
+        if (it != cells.end()) around.insert(around.end(), it->second.begin(), it->second.end());
+      }
+    std::nth_element(around.begin(), around.begin() + around.size() / 2, around.end());
+    out[i] = points->intensity[i] - around[around.size() / 2];
+  }
+  points->intensity.swap(out);
+}
+
+// Deterministic even thinning to at most `max` entries.
+template <typename T>
+void ThinEvenly(std::vector<T>* v, size_t max) {
+  if (v->size() <= max) return;
+  std::vector<T> out;
+  out.reserve(max);
+  const double step = static_cast<double>(v->size()) / max;
+  for (size_t k = 0; k < max; ++k) out.push_back((*v)[static_cast<size_t>(k * step)]);
+  v->swap(out);
+}
+
+}  // namespace
+
+RoadStructureResult AlignRoadStructure(const Scene& scene, const Camera& camera,
+                                       const Rigid3d& start, const ImageView& image,
+                                       const RoadStructureOptions& o) {
+  o.Validate();
+  const auto t0 = Clock::now();
+  RoadStructureResult r;
+  r.world_from_camera = start;
+  auto finish = [&](const std::string& why) {
+    r.reason = why;
+    r.accepted = why.empty();
+    if (!r.accepted) r.world_from_camera = start;
+    r.time_ms = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+    return r;
+  };
+
+  MarkingPoints ground = SelectMarkingPoints(scene, start, o.markings);
+  r.ground_points = static_cast<int>(ground.size());
+  if (ground.size() < static_cast<size_t>(o.markings.min_points))
+    return finish("too few ground points with intensity: " + std::to_string(ground.size()));
+  const Eigen::Vector3d up = FitGroundUp(ground.world, start.rotation * Eigen::Vector3d(0, -1, 0));
+  SubtractLocalMedian(up, o.local_median_m, &ground);
+  ThinEvenly(&ground.world, o.max_ground_points);
+  ThinEvenly(&ground.intensity, o.max_ground_points);
+  std::vector<Eigen::Vector3d> poles = SelectPolePoints(scene, up, o.vertical);
+  ThinEvenly(&poles, o.max_pole_points);
+  r.pole_points = static_cast<int>(poles.size());
+
+  const ImageVertical vertical = EstimateImageVertical(image, camera, o.vertical);
+  r.vertical_segments = vertical.inliers;
+  // Without it roll is free, and the paint and poles trade it against pitch.
+  if (!vertical.valid)
+    return finish("too few vertical line segments in the image to fix roll: " +
+                  std::to_string(vertical.inliers));
+  r.roll_image_deg = vertical.RollDeg();
+
+  MarkingImage paint;
+  paint.Build(image, o.markings);
+  StripeImage stripes;
+  stripes.Build(image, o.vertical);
+
+  struct Eval {
+    double score = -1e9, paint = 0, pole = 0;
+    bool valid = false;
+  };
+  auto evaluate = [&](const Rigid3d& pose) {
+    ++r.evaluations;
+    Eval e;
+    const MarkingScore m = ScoreMarkings(ground, camera, pose, paint, o.markings);
+    if (!m.valid) return e;
+    e.valid = true;
+    e.paint = m.ncc;
+    e.pole = poles.empty() ? 0.0 : stripes.ZScore(poles, camera, pose);
+    const double dr = (PoseRollDeg(pose, up) - r.roll_image_deg) / o.roll_sigma_deg;
+    e.score = e.paint + o.pole_weight * e.pole - o.roll_weight * dr * dr / (1 + dr * dr / 9);
+    return e;
+  };
+  const double k = M_PI / 180.0;
+  auto at = [&](const Eigen::Vector3d& w_deg) {
+    return PerturbCameraPose(start, w_deg * k, Eigen::Vector3d::Zero());
+  };
+  r.score_start = evaluate(start).score;
+
+  struct Node {
+    double score;
+    Eigen::Vector3d w;
+  };
+  std::vector<Node> grid;
+  const int n = static_cast<int>(std::floor(o.search_deg / o.grid_step_deg + 1e-9));
+  for (int a = -n; a <= n; ++a)
+    for (int b = -n; b <= n; ++b)
+      for (int c = -n; c <= n; ++c) {
+        const Eigen::Vector3d w(a * o.grid_step_deg, b * o.grid_step_deg, c * o.grid_step_deg);
+        const Eval e = evaluate(at(w));
+        if (e.valid) grid.push_back({e.score, w});
+      }
+  if (grid.empty()) return finish("no rotation in the search region sees enough ground");
+  std::sort(grid.begin(), grid.end(),
+            [](const Node& x, const Node& y) { return x.score > y.score; });
+
+  // Compass polish of the best distinct grid maxima, all three axes.
+  std::vector<Node> polished;
+  std::vector<Eigen::Vector3d> picked;
+  const double bound = 1.5 * o.search_deg;
+  for (const Node& g : grid) {
+    if (static_cast<int>(picked.size()) >= o.polish_candidates) break;
+    bool far = true;
+    for (const Eigen::Vector3d& q : picked)
+      far &= (q - g.w).lpNorm<Eigen::Infinity>() > 1.5 * o.grid_step_deg;
+    if (!far) continue;
+    picked.push_back(g.w);
+    Node best = g;
+    for (double step = o.grid_step_deg / 2; step >= o.min_step_deg;) {
+      bool moved = false;
+      for (int axis = 0; axis < 3; ++axis)
+        for (int sign = -1; sign <= 1; sign += 2) {
+          Eigen::Vector3d w = best.w;
+          w[axis] += sign * step;
+          if (w.lpNorm<Eigen::Infinity>() > bound) continue;
+          const Eval e = evaluate(at(w));
+          if (e.valid && e.score > best.score) best = {e.score, w}, moved = true;
+        }
+      if (!moved) step /= 2;
+    }
+    polished.push_back(best);
+  }
+  std::sort(polished.begin(), polished.end(),
+            [](const Node& x, const Node& y) { return x.score > y.score; });
+  const Node& win = polished[0];
+  r.world_from_camera = at(win.w);
+  r.score = win.score;
+  const Eval final_eval = evaluate(r.world_from_camera);
+  r.paint_ncc = final_eval.paint;
+  r.pole_z = final_eval.pole;
+  r.roll_pose_deg = PoseRollDeg(r.world_from_camera, up);
+  // The best distinct basin: polished maxima and grid nodes (a grid node is
+  // a lower bound of its basin's peak) beyond distinct_deg of the winner.
+  for (const Node& p : polished)
+    if (RotationDistanceDeg(at(p.w).rotation, r.world_from_camera.rotation) > o.distinct_deg)
+      r.runner_up = std::max(r.runner_up, p.score);
+  for (const Node& g : grid)
+    if (g.score > r.runner_up &&
+        RotationDistanceDeg(at(g.w).rotation, r.world_from_camera.rotation) > o.distinct_deg)
+      r.runner_up = g.score;
+
+  std::ostringstream why;
+  if (!(r.paint_ncc >= o.min_paint_ncc)) {
+    why << "road paint correlates too weakly: ncc " << r.paint_ncc << " < " << o.min_paint_ncc;
+  } else if (!(r.score - r.score_start >= o.min_gain)) {
+    why << "road score did not improve enough: " << r.score_start << " -> " << r.score << " (< "
+        << o.min_gain << ")";
+  } else if (!(r.score - r.runner_up >= o.min_margin)) {
+    why << "road score ambiguous: " << r.score << " against " << r.runner_up
+        << " in another basin (margin < " << o.min_margin << ")";
+  }
+  return finish(why.str());
+}
+
+}  // namespace limner
