@@ -839,7 +839,15 @@ components:
         candidates: {type: integer}
         exposure_gain: {type: number}
         time_ms: {type: number}
-        alignment: {type: object, description: what the refinement saw and decided}
+        alignment:
+          type: object
+          description: >-
+            what the refinement saw and decided: status, method ("edges" for the
+            edge and photometric stages, "road" for the road-structure fallback,
+            empty when kept coarse), reason, scores, counts, times, and when the
+            fallback ran a road object (accepted, reason, score, score_start,
+            distinct_basin_score, paint_ncc, pole_z, roll_image_deg,
+            roll_pose_deg, ground_points, pole_points, vertical_segments, time_ms)
         joint:
           type: object
           description: >-

@@ -49,7 +49,9 @@ void AlignOptions::Validate() const {
                "nid_edge_weight and nid_fine_edge_weight must be >= 0");
   LIMNER_CHECK(edge_trust_inliers[0] >= 0 && edge_trust_inliers[1] > edge_trust_inliers[0],
                "edge_trust_inliers must be increasing and >= 0");
-  LIMNER_CHECK(road_min_error_px >= 0, "road_min_error_px must be >= 0, got " << road_min_error_px);
+  LIMNER_CHECK(road_min_error_px >= 0 && road_max_edge_loss >= 0 && road_max_nid_loss >= 0,
+               "road_min_error_px, road_max_edge_loss and road_max_nid_loss must be >= 0, got "
+                   << road_min_error_px << ", " << road_max_edge_loss << ", " << road_max_nid_loss);
   if (road_fallback) road.Validate();
 }
 
@@ -686,21 +688,35 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
       result.road =
           AlignRoadStructure(scene, camera, coarse_world_from_camera, image, options.road);
       if (result.road.accepted) {
-        result.status = "refined";
-        result.method = "road";
-        result.reason.clear();
-        result.world_from_camera = result.road.world_from_camera;
-        const Pose P = FromWorldFromCamera(result.world_from_camera, scene.origin);
+        // The edges and the NID at the road's pose, against the start's.
+        const Pose P = FromWorldFromCamera(result.road.world_from_camera, scene.origin);
         const EdgeSet er = Extract(scene, camera, P, lo);
-        const ChamferStats cs = Chamfer(er, P, camera, full, 30.0, options.inlier_gate_px);
-        result.score_after =
+        const ChamferStats wide = Chamfer(er, P, camera, full, 30.0, options.inlier_gate_px);
+        const double edge_score =
             Chamfer(er, P, camera, full, kScoreClip, options.inlier_gate_px).mean_clipped;
-        result.inlier_fraction = cs.inlier_fraction;
-        result.reprojection_error_px = std::max(options.road_min_error_px, cs.rms_clipped);
-        result.stage_poses.emplace_back("road", result.world_from_camera);
-      } else {
-        result.reason += "; road structure: " + result.road.reason;
+        const double nid = use_nid ? NidAt(&ctx, s0, P, 0) : result.nid_before;
+        std::ostringstream contra;
+        if (!(edge_score <= result.score_before * (1 + options.road_max_edge_loss)))
+          contra << "its edge score is worse: " << result.score_before << " -> " << edge_score;
+        else if (!(nid <= result.nid_before + options.road_max_nid_loss))
+          contra << "its NID is worse: " << result.nid_before << " -> " << nid;
+        if (contra.str().empty()) {
+          result.status = "refined";
+          result.method = "road";
+          result.reason.clear();
+          result.world_from_camera = result.road.world_from_camera;
+          result.score_after = edge_score;
+          result.nid_after = nid;
+          result.inlier_fraction = wide.inlier_fraction;
+          result.reprojection_error_px = std::max(options.road_min_error_px, wide.rms_clipped);
+          result.stage_poses.emplace_back("road", result.world_from_camera);
+        } else {
+          result.road.accepted = false;
+          result.road.reason = "its pose contradicts the image: " + contra.str();
+          result.road.world_from_camera = coarse_world_from_camera;
+        }
       }
+      if (!result.road.accepted) result.reason += "; road structure: " + result.road.reason;
     }
     result.time_ms = MsSince(t_start);
     return result;

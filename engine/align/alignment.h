@@ -96,8 +96,13 @@ struct AlignOptions {
   // `refined` with method "road" and a reprojection error of at least
   // road_min_error_px (the edges' RMS at that pose), so its colors lose to
   // any edge-refined image in the reliability merge.
+  // The edges and the NID, too weak to align such an image, must still not
+  // contradict the road's pose: its edge score no more than road_max_edge_loss
+  // (a fraction) above the start's, its NID no more than road_max_nid_loss.
+  // Measured at accepted road poses: edge score -11..+1.5 %, NID -0.019..+0.001.
   bool road_fallback = true;
   double road_min_error_px = 10.0;
+  double road_max_edge_loss = 0.03, road_max_nid_loss = 0.005;
   RoadStructureOptions road;
   void Validate() const;
 };

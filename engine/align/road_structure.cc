@@ -24,6 +24,9 @@ void RoadStructureOptions::Validate() const {
                    << ", " << max_pole_points);
   LIMNER_CHECK(local_median_m >= 0 && pole_weight >= 0 && roll_weight >= 0 && roll_sigma_deg > 0,
                "road local_median_m, pole_weight, roll_weight must be >= 0 and roll_sigma_deg > 0");
+  LIMNER_CHECK(ground_tol_m > 0 && ground_tol_rel >= 0,
+               "road ground_tol_m must be > 0 and ground_tol_rel >= 0, got " << ground_tol_m << ", "
+                                                                             << ground_tol_rel);
   LIMNER_CHECK(min_gain >= 0 && min_margin >= 0 && distinct_deg > 0,
                "road min_gain, min_margin must be >= 0 and distinct_deg > 0");
   markings.Validate();
@@ -62,6 +65,38 @@ void SubtractLocalMedian(const Eigen::Vector3d& up, double cell, MarkingPoints* 
   points->intensity.swap(out);
 }
 
+// The ground seen from `start`: its camera's up only seeds it. A start
+// pitched down by a few degrees puts far ground above the "below the camera"
+// limit (3 deg is 2.4 m at 45 m), so the plane is fitted to the near ground
+// that passes, and the ground is then every point with an upward normal near
+// that plane, refitted once with them all.
+MarkingPoints SelectGround(const Scene& scene, const Rigid3d& start, const RoadStructureOptions& o,
+                           GroundPlane* plane) {
+  MarkingPoints seed = SelectMarkingPoints(scene, start, o.markings);
+  *plane = FitGroundPlane(seed.world, start.rotation * Eigen::Vector3d(0, -1, 0));
+  if (seed.size() < 50) return seed;
+  MarkingPoints out;
+  for (int round = 0; round < 2; ++round) {
+    const Eigen::Vector3d& up = plane->up;
+    const Eigen::Vector3d& centre = start.translation;
+    if (plane->Height(centre) < o.markings.below_m) return seed;
+    out = MarkingPoints();
+    for (size_t i = 0; i < scene.size(); ++i) {
+      const Eigen::Vector3d n = scene.normals[i].cast<double>();
+      const double length = n.norm();
+      if (length == 0 || std::fabs(n.dot(up)) < o.markings.up_cos * length) continue;
+      const Eigen::Vector3d p = scene.origin + scene.positions[i].cast<double>();
+      const Eigen::Vector3d d = p - centre;
+      const double range = (d - d.dot(up) * up).norm();
+      if (std::fabs(plane->Height(p)) > o.ground_tol_m + o.ground_tol_rel * range) continue;
+      out.world.push_back(p);
+      out.intensity.push_back(scene.intensity[i]);
+    }
+    if (round == 0) *plane = FitGroundPlane(out.world, up);
+  }
+  return out;
+}
+
 // Deterministic even thinning to at most `max` entries.
 template <typename T>
 void ThinEvenly(std::vector<T>* v, size_t max) {
@@ -90,11 +125,14 @@ RoadStructureResult AlignRoadStructure(const Scene& scene, const Camera& camera,
     return r;
   };
 
-  MarkingPoints ground = SelectMarkingPoints(scene, start, o.markings);
+  if (scene.intensity.size() != scene.size() || scene.normals.size() != scene.size())
+    return finish("the scene has no intensity or no normals");
+  GroundPlane plane;
+  MarkingPoints ground = SelectGround(scene, start, o, &plane);
   r.ground_points = static_cast<int>(ground.size());
   if (ground.size() < static_cast<size_t>(o.markings.min_points))
     return finish("too few ground points with intensity: " + std::to_string(ground.size()));
-  const Eigen::Vector3d up = FitGroundUp(ground.world, start.rotation * Eigen::Vector3d(0, -1, 0));
+  const Eigen::Vector3d up = plane.up;
   SubtractLocalMedian(up, o.local_median_m, &ground);
   ThinEvenly(&ground.world, o.max_ground_points);
   ThinEvenly(&ground.intensity, o.max_ground_points);

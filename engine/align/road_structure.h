@@ -36,14 +36,22 @@ struct RoadStructureOptions {
   double min_step_deg = 0.01;   // the polish stops at this step
   int polish_candidates = 4;    // distinct grid maxima polished
   double local_median_m = 1.0;  // ground intensity minus the median within ~1.5x this
+  // The ground: points with an upward normal (markings.up_cos) within
+  // ground_tol_m + ground_tol_rel * distance of the plane fitted to the
+  // ground that the start's camera sees below it (markings.below_m).
+  double ground_tol_m = 0.3, ground_tol_rel = 0.01;
   // Evenly thinned to at most these many (each evaluation projects them all).
   int max_ground_points = 10000, max_pole_points = 3000;
   double pole_weight = 0.1;
   double roll_weight = 0.02, roll_sigma_deg = 0.3;
   // Guard. A basin counts as distinct beyond distinct_deg from the winner.
   double min_paint_ncc = 0.2;
-  double min_gain = 0.05;    // over the score at the start
-  double min_margin = 0.03;  // over the best distinct basin
+  double min_gain = 0.05;  // over the score at the start
+  // Over the best distinct basin. Measured: real street images win by
+  // 0.17-0.27 (OpenCalib ours1 from 3/3/3 and eight random 5 deg starts,
+  // ours2 from ten 1 deg starts); a synthetic frame whose start was 30 cm
+  // off, so that no rotation fits, found a pose 8.7 deg away winning by 0.032.
+  double min_margin = 0.08;
   double distinct_deg = 1.5;
   MarkingOptions markings;
   VerticalOptions vertical;

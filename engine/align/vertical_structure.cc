@@ -215,33 +215,34 @@ double PoseRollDeg(const Rigid3d& world_from_camera, const Eigen::Vector3d& up_w
   return std::atan2(down.x(), down.y()) * 180.0 / M_PI;
 }
 
-Eigen::Vector3d FitGroundUp(const std::vector<Eigen::Vector3d>& ground,
-                            const Eigen::Vector3d& hint) {
-  if (ground.size() < 50) return hint.normalized();
-  Eigen::Vector3d n = hint.normalized();
+GroundPlane FitGroundPlane(const std::vector<Eigen::Vector3d>& ground,
+                           const Eigen::Vector3d& hint) {
+  GroundPlane plane;
+  plane.up = hint.normalized();
+  if (ground.empty()) return plane;
   std::vector<double> h;
   h.reserve(ground.size());
-  for (const Eigen::Vector3d& p : ground) h.push_back(p.dot(n));
+  for (const Eigen::Vector3d& p : ground) h.push_back(p.dot(plane.up));
   std::nth_element(h.begin(), h.begin() + h.size() / 2, h.end());
-  double d = -h[h.size() / 2];
+  plane.offset = -h[h.size() / 2];
   // A few rounds of PCA on the points within 15 cm of the plane: kerbs,
   // verges and low objects drop out.
   for (int it = 0; it < 8; ++it) {
     Eigen::Vector3d mu = Eigen::Vector3d::Zero();
     int count = 0;
     for (const Eigen::Vector3d& p : ground)
-      if (std::fabs(n.dot(p) + d) < 0.15) mu += p, ++count;
+      if (std::fabs(plane.Height(p)) < 0.15) mu += p, ++count;
     if (count < 50) break;
     mu /= count;
     Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
     for (const Eigen::Vector3d& p : ground)
-      if (std::fabs(n.dot(p) + d) < 0.15) C += (p - mu) * (p - mu).transpose();
+      if (std::fabs(plane.Height(p)) < 0.15) C += (p - mu) * (p - mu).transpose();
     const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(C);
-    n = es.eigenvectors().col(0);
-    if (n.dot(hint) < 0) n = -n;
-    d = -n.dot(mu);
+    plane.up = es.eigenvectors().col(0);
+    if (plane.up.dot(hint) < 0) plane.up = -plane.up;
+    plane.offset = -plane.up.dot(mu);
   }
-  return n;
+  return plane;
 }
 
 }  // namespace limner

@@ -82,9 +82,14 @@ ImageVertical EstimateImageVertical(const ImageView& image, const Camera& camera
 // image plane: the same quantity as ImageVertical::RollDeg, from the pose.
 double PoseRollDeg(const Rigid3d& world_from_camera, const Eigen::Vector3d& up_world);
 
-// The ground plane's upward normal through `ground` (world points) by
-// reweighted PCA; `hint` decides its sign. Returns hint when too few points.
-Eigen::Vector3d FitGroundUp(const std::vector<Eigen::Vector3d>& ground,
-                            const Eigen::Vector3d& hint);
+// The ground plane through `ground` (world points) by reweighted PCA: the
+// points p with up.dot(p) + offset = 0; `hint` decides the normal's sign.
+// Returns the hint through the median height when too few points.
+struct GroundPlane {
+  Eigen::Vector3d up = Eigen::Vector3d::UnitZ();
+  double offset = 0;
+  double Height(const Eigen::Vector3d& p) const { return up.dot(p) + offset; }
+};
+GroundPlane FitGroundPlane(const std::vector<Eigen::Vector3d>& ground, const Eigen::Vector3d& hint);
 
 }  // namespace limner

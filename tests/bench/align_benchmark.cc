@@ -117,6 +117,20 @@ int RunBundle(int argc, char** argv) {
         al.edge_trust_inliers[0] = v;
       } else if (name == "edge_trust_hi") {
         al.edge_trust_inliers[1] = v;
+      } else if (name == "frustum_margin_px") {
+        o.frustum_margin_px = v;
+      } else if (name == "min_edge_points") {
+        // A huge value refuses every edge result at once: the road fallback alone.
+        al.min_edge_points = static_cast<int>(v);
+        al.edge_only_min_edge_points = std::max(al.edge_only_min_edge_points, al.min_edge_points);
+      } else if (name == "road_fallback") {
+        al.road_fallback = v != 0;
+      } else if (name == "road_pole_weight") {
+        al.road.pole_weight = v;
+      } else if (name == "road_roll_weight") {
+        al.road.roll_weight = v;
+      } else if (name == "road_local_median_m") {
+        al.road.local_median_m = v;
       } else if (name == "marking_tophat_px") {
         o.marking.tophat_px = static_cast<int>(v);
       } else if (name == "marking_blur_px") {

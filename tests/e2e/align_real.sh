@@ -5,17 +5,17 @@
 #
 # The issue's targets are: every real scene refined to <= 0.5 deg, median
 # <= 0.3 deg and <= 3 px; >= 90 % of synthetic images refined to <= 0.3 deg.
-# They are NOT all met yet (ours1 is kept coarse, ours2 is 9.6 px off), so
-# this asserts the figures measured once the photometric polish got its
-# edge term, with a margin, to catch regressions:
-#   manual0 refined 0.14 deg / 6.5 px, ours1 kept coarse (rejected: its scan
-#   and image share almost no local contrast), ours2 refined 0.37 deg /
-#   9.6 px, ours3 refined 0.10 deg / 1.7 px (median of the four 0.25 deg,
-#   which meets the 0.3 target); synthetic 37 of 40 refined to <= 0.3 deg.
-# (Before: manual0 0.25 / 6.9, ours2 0.37 / 9.6, ours3 0.15 / 2.4, median
-# 0.31; earlier still manual0 0.23 / 6.9, ours2 0.67 / 14, ours3 0.25 / 2.9.)
-# A scene kept coarse is accepted (the guard may refuse); a scene refined to
-# a worse pose than the margin allows is not.
+# The rotation targets are met; 3 px is not (manual0 6.5, ours1 10.8, ours2
+# 9.6 px), so this asserts the figures measured, with a margin, to catch
+# regressions:
+#   manual0 refined (edges) 0.14 deg / 6.5 px, ours1 refined by the road
+#   fallback 0.34 deg / 10.8 px (its edges fall on moving vehicles and tree
+#   crowns and are rejected), ours2 refined (edges) 0.37 deg / 9.6 px, ours3
+#   refined (edges) 0.10 deg / 1.7 px (median 0.24 deg); synthetic 37 of 40
+#   refined to <= 0.3 deg.
+# (Before the road fallback ours1 was kept coarse, median 0.25; before the
+# edge term in the polish manual0 0.25 / 6.9, ours2 0.37 / 9.6, ours3 0.15 /
+# 2.4, median 0.31.)
 source "$(dirname "$0")/lib.sh"
 OUT="$LIMNER_TEST_OUT/align_real"
 rm -rf "$OUT" && mkdir -p "$OUT"
@@ -27,19 +27,25 @@ for s in manual0 ours1 ours2 ours3; do
   "$B" --bundle "$DATA/$s" --rpy 3 3 3 --markings --json "$OUT/$s.json" >"$OUT/$s.log"
   cut -c1-160 "$OUT/$s.log" | head -1
   st=$(json "$OUT/$s.json" "j['rows'][0]['status']")
+  method=$(json "$OUT/$s.json" "j['rows'][0]['method']")
   rot=$(json "$OUT/$s.json" "j['rows'][0]['rotation_error_deg']")
-  if [ "$st" = refined ]; then
-    refined=$((refined + 1))
-    # Measured worst refined scene: 0.37 deg (ours2); the target is 0.5.
-    check "$s refined rotation error $rot <= 0.5 deg" "$rot <= 0.5"
-    d=$(json "$OUT/$s.json" "j['rows'][0]['displacement_px']")
+  d=$(json "$OUT/$s.json" "j['rows'][0]['displacement_px']")
+  [ "$st" = refined ] && refined=$((refined + 1))
+  # Measured worst refined scene: 0.37 deg (ours2); the target is 0.5.
+  check "$s refined ($st, $method): rotation error $rot <= 0.5 deg" "'$st' == 'refined' and $rot <= 0.5"
+  if [ "$method" = road ]; then
+    # The road fallback holds translation and fixes rotation from paint,
+    # poles and the vertical: measured 10.8 px (ours1).
+    check "$s displacement $d <= 14 px (road fallback; target 3)" "$d <= 14"
+  else
     # Measured worst: 9.6 px (ours2); the target is 3.
     check "$s displacement $d <= 12 px (target 3)" "$d <= 12"
-  else
-    check "$s kept coarse keeps the start exactly ($rot deg)" "abs($rot - 5.2408) < 0.01"
   fi
 done
-check "at least 3 of 4 real scenes refined ($refined)" "$refined >= 3"
+check "every real scene refined ($refined of 4)" "$refined == 4"
+check "ours1 is placed by the road fallback" "'$(json "$OUT/ours1.json" "j['rows'][0]['method']")' == 'road'"
+r=$(json "$OUT/ours1.json" "j['rows'][0]['road']['vertical_segments']")
+check "ours1 road fallback saw the image's vertical ($r segments >= 4)" "$r >= 4"
 med=$(python3 - "$OUT" <<'PY'
 import json, sys
 v = sorted(json.load(open(f"{sys.argv[1]}/{s}.json"))["rows"][0]["rotation_error_deg"]
@@ -48,8 +54,8 @@ print((v[1] + v[2]) / 2)
 PY
 )
 # Median over the four scenes, a coarse one counting as its 5.24 deg start.
-# Measured 0.254 (mean of manual0 0.140 and ours2 0.367): the target itself,
-# a margin of 0.046 deg.
+# Measured 0.240 (mean of manual0 0.140 and ours1 0.340): the target itself,
+# a margin of 0.06 deg.
 check "median real rotation error $med <= 0.3 deg (the target)" "$med <= 0.3"
 
 # The road-marking check (engine/align/road_markings.h), a cue the alignment
@@ -57,7 +63,8 @@ check "median real rotation error $med <= 0.3 deg (the target)" "$med <= 0.3"
 # image's white top-hat. Measured (ncc at the reference -> at the refined
 # pose; the pitch/yaw that scores best near the reference, in the camera frame):
 #   manual0 0.652 -> 0.711, best at pitch +0.06 yaw -0.21 (refined: -0.04 / -0.13)
-#   ours1   0.240,          best at pitch -0.26 yaw +0.06 (kept coarse)
+#   ours1   0.240,          best at pitch -0.26 yaw +0.06 (refined by the road fallback,
+#                           which uses the paint, so this is no independent check there)
 #   ours2   0.355 -> 0.474, best at pitch -0.24 yaw  0.00 (refined: -0.25 / -0.02)
 #   ours3   0.728 -> 0.737, best at pitch  0.00 yaw -0.08 (refined: -0.06 / +0.01)
 # So where the refined pose is 0.14-0.37 deg from the reference, the paint
@@ -79,6 +86,26 @@ for s in ours1 ours2; do
 done
 d=$(mark ours3 "['optimum_to_reference_deg']")
 check "ours3 markings agree with the reference within $d <= 0.15 deg (measured 0.075)" "$d <= 0.15"
+
+# From other starts: ours1 (road fallback) from random 5 deg rotations, ours2
+# (whose edges alone walk away from 1 deg starts; the fallback takes over
+# when they are refused) from random 1 deg / 5 cm starts. Measured: ours1
+# seeds 1-8 all refined, 0.33-0.44 deg; ours2 seeds 1-10 all refined,
+# 0.26-0.39 deg (4 of 10 before the fallback).
+for seed in 1 2 3 4; do
+  "$B" --bundle "$DATA/ours1" --perturb 5 0 --seed "$seed" --json "$OUT/ours1_s$seed.json" \
+    >"$OUT/ours1_s$seed.log"
+  st=$(json "$OUT/ours1_s$seed.json" "j['rows'][0]['status']")
+  rot=$(json "$OUT/ours1_s$seed.json" "j['rows'][0]['rotation_error_deg']")
+  check "ours1 from random 5 deg start $seed: $st, $rot deg <= 0.5" "'$st' == 'refined' and $rot <= 0.5"
+done
+for seed in 1 2 3 4 5; do
+  "$B" --bundle "$DATA/ours2" --perturb 1 0.05 --seed "$seed" --json "$OUT/ours2_s$seed.json" \
+    >"$OUT/ours2_s$seed.log"
+  st=$(json "$OUT/ours2_s$seed.json" "j['rows'][0]['status']")
+  rot=$(json "$OUT/ours2_s$seed.json" "j['rows'][0]['rotation_error_deg']")
+  check "ours2 from random 1 deg / 5 cm start $seed: $st, $rot deg <= 0.45" "'$st' == 'refined' and $rot <= 0.45"
+done
 
 SYNTH="$OUT/synth"
 "$LIMNER_BIN/limner" synth --out "$SYNTH" --quiet
