@@ -11,6 +11,14 @@
 namespace limner {
 namespace {
 
+// An image its own alignment placed precisely enough to hold its pose and
+// lend its colors. The road-structure fallback's poses are refined but held
+// translation and are good to a few tenths of a degree: they move, and lend
+// nothing, like the coarse ones.
+bool HoldsItsPose(const ImageResult& r) {
+  return r.status == "refined" && r.alignment.method != "road";
+}
+
 // A sampled point's position, recovered from a candidate's pixel and range
 // at the pose that produced it (that pose projected the map point there, so
 // the position is the map's, whatever the pose's error).
@@ -103,7 +111,7 @@ JointStageResult RunJointStage(const std::vector<BundleImage>& entries,
     return stage;
   }
   size_t refined = 0;
-  for (size_t i : taking) refined += (*results)[i].status == "refined";
+  for (size_t i : taking) refined += HoldsItsPose((*results)[i]);
   if (refined == taking.size() && !jo.move_refined) {
     stage.skipped = "every image was refined by its own alignment";
     return stage;
@@ -124,7 +132,7 @@ JointStageResult RunJointStage(const std::vector<BundleImage>& entries,
   std::vector<char> is_moving(results->size(), 0);
   std::vector<size_t> moving;
   for (size_t i : taking)
-    if (all_move || (*results)[i].status != "refined") is_moving[i] = 1, moving.push_back(i);
+    if (all_move || !HoldsItsPose((*results)[i])) is_moving[i] = 1, moving.push_back(i);
 
   // A hash sample of the points, the same for every image, about
   // samples_per_image of the median image's candidates; candidates at depth
@@ -209,9 +217,7 @@ JointStageResult RunJointStage(const std::vector<BundleImage>& entries,
   // Which images lend their colors: those refined on their own (unless
   // every image moves) and, in later batches, those the step placed.
   std::vector<char> accepted(results->size(), 0);
-  auto lends = [&](size_t i) {
-    return !all_move && (accepted[i] || (*results)[i].status == "refined");
-  };
+  auto lends = [&](size_t i) { return !all_move && (accepted[i] || HoldsItsPose((*results)[i])); };
   std::vector<int> point_stamp(shared.size(), -1);
   std::vector<int> batch_of(results->size(), -1);
   int batch_id = 0;
@@ -263,7 +269,7 @@ JointStageResult RunJointStage(const std::vector<BundleImage>& entries,
         const ImageResult& r = (*results)[i];
         images[l].camera = &cameras.at(entries[i].camera);
         images[l].world_from_camera = r.world_from_camera;
-        images[l].refined = batch_of[i] != id || (all_move && r.status == "refined");
+        images[l].refined = batch_of[i] != id || (all_move && HoldsItsPose(r));
         grays[l] = cv::imread(entries[i].path, cv::IMREAD_GRAYSCALE);
         LIMNER_CHECK(!grays[l].empty(),
                      entries[i].path << ": cannot decode image for the joint stage");
@@ -300,7 +306,7 @@ JointStageResult RunJointStage(const std::vector<BundleImage>& entries,
       // it was aligned to: it takes their median reprojection error.
       std::vector<double> refined_px;
       for (size_t l = 0; l < global.size(); ++l)
-        if ((*results)[global[l]].status == "refined" && solved.images[l].joined)
+        if (HoldsItsPose((*results)[global[l]]) && solved.images[l].joined)
           refined_px.push_back((*results)[global[l]].reprojection_error_px);
       const double neighbours_px =
           refined_px.empty() ? options.prior_reprojection_px : Median(refined_px);
@@ -320,9 +326,10 @@ JointStageResult RunJointStage(const std::vector<BundleImage>& entries,
         r.joint = outcome;
         if (!outcome.accepted) continue;
         r.world_from_camera = outcome.world_from_camera;
-        if (r.status != "refined") {
+        if (!HoldsItsPose(r)) {
+          const std::string own = r.status == "refined" ? "placed by the road fallback" : r.message;
           r.status = "refined";
-          r.message = "aligned by the joint photometric step (own alignment: " + r.message + ")";
+          r.message = "aligned by the joint photometric step (own alignment: " + own + ")";
           r.reprojection_error_px = neighbours_px;
         }
         accepted[i] = accepted_now[i] = 1;

@@ -52,6 +52,7 @@ nlohmann::json AlignmentJson(const AlignResult& a) {
                  {"ground_points", q.ground_points},
                  {"pole_points", q.pole_points},
                  {"vertical_segments", q.vertical_segments},
+                 {"evaluations", q.evaluations},
                  {"time_ms", q.time_ms}};
   }
   return j;
@@ -139,7 +140,8 @@ ImageResult ImageResultFromJson(const std::string& text, const std::string& sour
     a.world_from_camera = PoseFromExact(aj.at("world_from_camera"));
     a.status = aj.at("status").get<std::string>();
     a.reason = aj.at("reason").get<std::string>();
-    a.method = aj.value("method", "");
+    // Reports from before the road fallback refined by edges only.
+    a.method = aj.value("method", a.status == "refined" ? "edges" : "");
     if (aj.contains("road")) {
       const nlohmann::json& q = aj.at("road");
       a.road_tried = true;
@@ -155,6 +157,9 @@ ImageResult ImageResultFromJson(const std::string& text, const std::string& sour
       a.road.ground_points = q.at("ground_points").get<int>();
       a.road.pole_points = q.at("pole_points").get<int>();
       a.road.vertical_segments = q.at("vertical_segments").get<int>();
+      a.road.evaluations = q.value("evaluations", 0);
+      // Accepted, the fallback's pose is the alignment's; refused, the start's.
+      a.road.world_from_camera = a.world_from_camera;
       a.road.time_ms = q.at("time_ms").get<double>();
     }
     a.reprojection_error_px = aj.at("reprojection_error_px").get<double>();

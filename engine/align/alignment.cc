@@ -58,6 +58,9 @@ void AlignOptions::Validate() const {
 namespace {
 
 using Clock = std::chrono::steady_clock;
+// Fewer edge points than this do not check a road-fallback pose.
+constexpr int kRoadCheckEdges = 50;
+
 double MsSince(Clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
 }
@@ -694,11 +697,18 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
         const ChamferStats wide = Chamfer(er, P, camera, full, 30.0, options.inlier_gate_px);
         const double edge_score =
             Chamfer(er, P, camera, full, kScoreClip, options.inlier_gate_px).mean_clipped;
-        const double nid = use_nid ? NidAt(&ctx, s0, P, 0) : result.nid_before;
+        const double nid = use_nid ? NidAt(&ctx, s0, P, 0) : result.nid_after;
+        // A handful of edges scores noise; with neither check there is
+        // nothing to catch a wrong road pose.
+        const bool check_edges = result.edge_points >= kRoadCheckEdges;
         std::ostringstream contra;
-        if (!(edge_score <= result.score_before * (1 + options.road_max_edge_loss)))
+        if (!check_edges && !use_nid)
+          contra << "nothing to check it against (" << result.edge_points
+                 << " edge points, no photometric samples)";
+        else if (check_edges &&
+                 !(edge_score <= result.score_before * (1 + options.road_max_edge_loss)))
           contra << "its edge score is worse: " << result.score_before << " -> " << edge_score;
-        else if (!(nid <= result.nid_before + options.road_max_nid_loss))
+        else if (use_nid && !(nid <= result.nid_before + options.road_max_nid_loss))
           contra << "its NID is worse: " << result.nid_before << " -> " << nid;
         if (contra.str().empty()) {
           result.status = "refined";

@@ -5,6 +5,7 @@
 #include <limits>
 
 #include "engine/align/project_block.h"
+#include "engine/align/thin_evenly.h"
 #include "engine/core/check.h"
 
 namespace limner {
@@ -28,17 +29,6 @@ struct Projected {
   uint32_t index;
   int16_t splat;  // cells
 };
-
-// Deterministic thinning to at most `max` entries, spread over the list.
-template <typename T>
-void Thin(std::vector<T>* v, size_t max) {
-  if (v->size() <= max) return;
-  std::vector<T> out;
-  out.reserve(max);
-  const double step = static_cast<double>(v->size()) / max;
-  for (size_t k = 0; k < max; ++k) out.push_back((*v)[static_cast<size_t>(k * step)]);
-  v->swap(out);
-}
 
 }  // namespace
 
@@ -306,8 +296,8 @@ void ExtractLidarEdges(const Scene& scene, const Camera& camera,
     if (j >= 0) depth_sel.push_back(visible[j]);
   for (int32_t j : inten_bucket)
     if (j >= 0) inten_sel.push_back(visible[j]);
-  Thin(&depth_sel, o.max_points);
-  Thin(&inten_sel, o.max_points);
+  ThinEvenly(&depth_sel, o.max_points);
+  ThinEvenly(&inten_sel, o.max_points);
   out->depth_edges = static_cast<int>(depth_sel.size());
   out->intensity_edges = static_cast<int>(inten_sel.size());
   out->points.reserve(depth_sel.size() + inten_sel.size());

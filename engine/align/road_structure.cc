@@ -6,6 +6,8 @@
 #include <sstream>
 #include <unordered_map>
 
+#include "engine/align/cell_key.h"
+#include "engine/align/thin_evenly.h"
 #include "engine/core/check.h"
 
 namespace limner {
@@ -17,18 +19,30 @@ void RoadStructureOptions::Validate() const {
                    << search_deg << ", " << grid_step_deg);
   LIMNER_CHECK(min_step_deg > 0 && min_step_deg < grid_step_deg,
                "road min_step_deg must be in (0, grid_step_deg), got " << min_step_deg);
-  LIMNER_CHECK(polish_candidates >= 1, "road polish_candidates must be >= 1");
+  // Each evaluation projects every ground and pole point: bound the grid.
+  const double n = 2 * std::floor(search_deg / grid_step_deg + 1e-9) + 1;
+  LIMNER_CHECK(n * n * n <= 200000, "road grid of " << n << "^3 rotations is too large (search_deg "
+                                                    << search_deg << ", grid_step_deg "
+                                                    << grid_step_deg << "; at most 200000)");
+  LIMNER_CHECK(polish_candidates >= 1,
+               "road polish_candidates must be >= 1, got " << polish_candidates);
   LIMNER_CHECK(max_ground_points >= markings.min_points && max_pole_points >= 1,
                "road max_ground_points must be >= markings.min_points ("
                    << markings.min_points << ") and max_pole_points >= 1, got " << max_ground_points
                    << ", " << max_pole_points);
   LIMNER_CHECK(local_median_m >= 0 && pole_weight >= 0 && roll_weight >= 0 && roll_sigma_deg > 0,
-               "road local_median_m, pole_weight, roll_weight must be >= 0 and roll_sigma_deg > 0");
+               "road local_median_m, pole_weight, roll_weight must be >= 0 and roll_sigma_deg > 0, "
+               "got "
+                   << local_median_m << ", " << pole_weight << ", " << roll_weight << ", "
+                   << roll_sigma_deg);
   LIMNER_CHECK(ground_tol_m > 0 && ground_tol_rel >= 0,
                "road ground_tol_m must be > 0 and ground_tol_rel >= 0, got " << ground_tol_m << ", "
                                                                              << ground_tol_rel);
+  LIMNER_CHECK(min_paint_ncc >= -1 && min_paint_ncc <= 1,
+               "road min_paint_ncc must be in [-1, 1], got " << min_paint_ncc);
   LIMNER_CHECK(min_gain >= 0 && min_margin >= 0 && distinct_deg > 0,
-               "road min_gain, min_margin must be >= 0 and distinct_deg > 0");
+               "road min_gain, min_margin must be >= 0 and distinct_deg > 0, got "
+                   << min_gain << ", " << min_margin << ", " << distinct_deg);
   markings.Validate();
   vertical.Validate();
 }
@@ -44,9 +58,8 @@ void SubtractLocalMedian(const Eigen::Vector3d& up, double cell, MarkingPoints* 
   if (cell <= 0 || points->size() == 0) return;
   const Eigen::Vector3d e1 = up.unitOrthogonal(), e2 = up.cross(e1);
   auto key = [&](const Eigen::Vector3d& p, int da, int db) {
-    const int64_t a = static_cast<int64_t>(std::floor(p.dot(e1) / cell)) + da;
-    const int64_t b = static_cast<int64_t>(std::floor(p.dot(e2) / cell)) + db;
-    return (a << 32) ^ (b & 0xffffffffLL);
+    return CellKey(static_cast<int64_t>(std::floor(p.dot(e1) / cell)) + da,
+                   static_cast<int64_t>(std::floor(p.dot(e2) / cell)) + db);
   };
   std::unordered_map<int64_t, std::vector<double>> cells;
   for (size_t i = 0; i < points->size(); ++i)
@@ -69,17 +82,19 @@ void SubtractLocalMedian(const Eigen::Vector3d& up, double cell, MarkingPoints* 
 // pitched down by a few degrees puts far ground above the "below the camera"
 // limit (3 deg is 2.4 m at 45 m), so the plane is fitted to the near ground
 // that passes, and the ground is then every point with an upward normal near
-// that plane, refitted once with them all.
-MarkingPoints SelectGround(const Scene& scene, const Rigid3d& start, const RoadStructureOptions& o,
-                           GroundPlane* plane) {
-  MarkingPoints seed = SelectMarkingPoints(scene, start, o.markings);
-  *plane = FitGroundPlane(seed.world, start.rotation * Eigen::Vector3d(0, -1, 0));
-  if (seed.size() < 50) return seed;
+// that plane, refitted once with them all. Empty when the camera is not
+// above the fitted plane.
+MarkingPoints SelectGroundFrom(const Scene& scene, const Rigid3d& seed_pose,
+                               const RoadStructureOptions& o, GroundPlane* plane) {
+  MarkingPoints seed = SelectMarkingPoints(scene, seed_pose, o.markings);
+  *plane = FitGroundPlane(seed.world, seed_pose.rotation * Eigen::Vector3d(0, -1, 0));
+  if (seed.size() < 50) return MarkingPoints();
   MarkingPoints out;
+  const Eigen::Vector3d& centre = seed_pose.translation;
   for (int round = 0; round < 2; ++round) {
-    const Eigen::Vector3d& up = plane->up;
-    const Eigen::Vector3d& centre = start.translation;
-    if (plane->Height(centre) < o.markings.below_m) return seed;
+    const Eigen::Vector3d up = plane->up;
+    // Not above the plane (the fit found a wall or a roof): no ground.
+    if (plane->Height(centre) < o.markings.below_m) return MarkingPoints();
     out = MarkingPoints();
     for (size_t i = 0; i < scene.size(); ++i) {
       const Eigen::Vector3d n = scene.normals[i].cast<double>();
@@ -97,15 +112,19 @@ MarkingPoints SelectGround(const Scene& scene, const Rigid3d& start, const RoadS
   return out;
 }
 
-// Deterministic even thinning to at most `max` entries.
-template <typename T>
-void ThinEvenly(std::vector<T>* v, size_t max) {
-  if (v->size() <= max) return;
-  std::vector<T> out;
-  out.reserve(max);
-  const double step = static_cast<double>(v->size()) / max;
-  for (size_t k = 0; k < max; ++k) out.push_back((*v)[static_cast<size_t>(k * step)]);
-  v->swap(out);
+// A rig may carry its camera upside down: when the start's up finds no
+// ground, the opposite one is tried.
+MarkingPoints SelectGround(const Scene& scene, const Rigid3d& start, const RoadStructureOptions& o,
+                           GroundPlane* plane) {
+  MarkingPoints ground = SelectGroundFrom(scene, start, o, plane);
+  if (ground.size() >= static_cast<size_t>(o.markings.min_points)) return ground;
+  GroundPlane flipped_plane;
+  MarkingPoints flipped = SelectGroundFrom(
+      scene, PerturbCameraPose(start, Eigen::Vector3d(0, 0, M_PI), Eigen::Vector3d::Zero()), o,
+      &flipped_plane);
+  if (flipped.size() <= ground.size()) return ground;
+  *plane = flipped_plane;
+  return flipped;
 }
 
 }  // namespace
@@ -131,7 +150,8 @@ RoadStructureResult AlignRoadStructure(const Scene& scene, const Camera& camera,
   MarkingPoints ground = SelectGround(scene, start, o, &plane);
   r.ground_points = static_cast<int>(ground.size());
   if (ground.size() < static_cast<size_t>(o.markings.min_points))
-    return finish("too few ground points with intensity: " + std::to_string(ground.size()));
+    return finish("too few ground points with intensity below the camera: " +
+                  std::to_string(ground.size()));
   const Eigen::Vector3d up = plane.up;
   SubtractLocalMedian(up, o.local_median_m, &ground);
   ThinEvenly(&ground.world, o.max_ground_points);
@@ -165,7 +185,9 @@ RoadStructureResult AlignRoadStructure(const Scene& scene, const Camera& camera,
     e.valid = true;
     e.paint = m.ncc;
     e.pole = poles.empty() ? 0.0 : stripes.ZScore(poles, camera, pose);
-    const double dr = (PoseRollDeg(pose, up) - r.roll_image_deg) / o.roll_sigma_deg;
+    // Image lines have no sign, so rolls 180 deg apart look the same.
+    const double dr =
+        std::remainder(PoseRollDeg(pose, up) - r.roll_image_deg, 180.0) / o.roll_sigma_deg;
     e.score = e.paint + o.pole_weight * e.pole - o.roll_weight * dr * dr / (1 + dr * dr / 9);
     return e;
   };
@@ -173,7 +195,9 @@ RoadStructureResult AlignRoadStructure(const Scene& scene, const Camera& camera,
   auto at = [&](const Eigen::Vector3d& w_deg) {
     return PerturbCameraPose(start, w_deg * k, Eigen::Vector3d::Zero());
   };
-  r.score_start = evaluate(start).score;
+  // A start that sees too little ground scores as an uncorrelated pose.
+  const Eval at_start = evaluate(start);
+  r.score_start = at_start.valid ? at_start.score : 0.0;
 
   struct Node {
     double score;
@@ -238,7 +262,10 @@ RoadStructureResult AlignRoadStructure(const Scene& scene, const Camera& camera,
       r.runner_up = g.score;
 
   std::ostringstream why;
-  if (!(r.paint_ncc >= o.min_paint_ncc)) {
+  if (win.w.lpNorm<Eigen::Infinity>() > o.search_deg) {
+    why << "road optimum beyond the search region: " << win.w.lpNorm<Eigen::Infinity>()
+        << " deg on one axis (search_deg " << o.search_deg << ")";
+  } else if (!(r.paint_ncc >= o.min_paint_ncc)) {
     why << "road paint correlates too weakly: ncc " << r.paint_ncc << " < " << o.min_paint_ncc;
   } else if (!(r.score - r.score_start >= o.min_gain)) {
     why << "road score did not improve enough: " << r.score_start << " -> " << r.score << " (< "

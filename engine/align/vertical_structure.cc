@@ -6,6 +6,7 @@
 #include <opencv2/imgproc.hpp>
 #include <unordered_map>
 
+#include "engine/align/cell_key.h"
 #include "engine/core/check.h"
 
 namespace limner {
@@ -13,8 +14,6 @@ namespace limner {
 namespace {
 
 constexpr double kMinDepthM = 1.0;
-
-int64_t CellKey(int64_t a, int64_t b) { return (a << 32) ^ (b & 0xffffffffLL); }
 
 }  // namespace
 
@@ -27,13 +26,17 @@ void VerticalOptions::Validate() const {
                                                                              << band_hi_m);
   LIMNER_CHECK(min_points >= 2, "vertical min_points must be >= 2, got " << min_points);
   LIMNER_CHECK(max_gap_m > 0 && max_ring_ratio >= 0 && keep_above_m >= 0,
-               "vertical max_gap_m must be > 0 and max_ring_ratio, keep_above_m >= 0");
+               "vertical max_gap_m must be > 0 and max_ring_ratio, keep_above_m >= 0, got "
+                   << max_gap_m << ", " << max_ring_ratio << ", " << keep_above_m);
   LIMNER_CHECK(stripe_px >= 3 && stripe_px % 2 == 1,
                "vertical stripe_px must be odd and >= 3, got " << stripe_px);
   LIMNER_CHECK(stripe_rows >= 1 && stripe_blur_px >= 0,
-               "vertical stripe_rows must be >= 1 and stripe_blur_px >= 0");
+               "vertical stripe_rows must be >= 1 and stripe_blur_px >= 0, got "
+                   << stripe_rows << ", " << stripe_blur_px);
   LIMNER_CHECK(min_segment_px > 2 && max_segment_tilt_deg > 0 && max_segment_tilt_deg < 45,
-               "vertical segments: min_segment_px must be > 2 and max_segment_tilt_deg in (0, 45)");
+               "vertical segments: min_segment_px must be > 2 and max_segment_tilt_deg in (0, 45), "
+               "got "
+                   << min_segment_px << ", " << max_segment_tilt_deg);
   LIMNER_CHECK(segment_sigma > 0 && min_inliers >= 2,
                "vertical segment_sigma must be > 0 and min_inliers >= 2, got "
                    << segment_sigma << ", " << min_inliers);

@@ -92,20 +92,23 @@ check "ours3 markings agree with the reference within $d <= 0.15 deg (measured 0
 # when they are refused) from random 1 deg / 5 cm starts. Measured: ours1
 # seeds 1-8 all refined, 0.33-0.44 deg; ours2 seeds 1-10 all refined,
 # 0.26-0.39 deg (4 of 10 before the fallback).
-for seed in 1 2 3 4; do
-  "$B" --bundle "$DATA/ours1" --perturb 5 0 --seed "$seed" --json "$OUT/ours1_s$seed.json" \
-    >"$OUT/ours1_s$seed.log"
-  st=$(json "$OUT/ours1_s$seed.json" "j['rows'][0]['status']")
-  rot=$(json "$OUT/ours1_s$seed.json" "j['rows'][0]['rotation_error_deg']")
-  check "ours1 from random 5 deg start $seed: $st, $rot deg <= 0.5" "'$st' == 'refined' and $rot <= 0.5"
-done
-for seed in 1 2 3 4 5; do
-  "$B" --bundle "$DATA/ours2" --perturb 1 0.05 --seed "$seed" --json "$OUT/ours2_s$seed.json" \
-    >"$OUT/ours2_s$seed.log"
-  st=$(json "$OUT/ours2_s$seed.json" "j['rows'][0]['status']")
-  rot=$(json "$OUT/ours2_s$seed.json" "j['rows'][0]['rotation_error_deg']")
-  check "ours2 from random 1 deg / 5 cm start $seed: $st, $rot deg <= 0.45" "'$st' == 'refined' and $rot <= 0.45"
-done
+# from_starts SCENE "PERTURB..." MAX_DEG SEEDS...: each start must end refined within MAX_DEG.
+from_starts() {
+  local s="$1" perturb="$2" max="$3" seed
+  shift 3
+  for seed in "$@"; do
+    # shellcheck disable=SC2086  # PERTURB is two numbers
+    "$B" --bundle "$DATA/$s" --perturb $perturb --seed "$seed" --json "$OUT/${s}_s$seed.json" \
+      >"$OUT/${s}_s$seed.log"
+    local st rot
+    st=$(json "$OUT/${s}_s$seed.json" "j['rows'][0]['status']")
+    rot=$(json "$OUT/${s}_s$seed.json" "j['rows'][0]['rotation_error_deg']")
+    check "$s from random start ($perturb) $seed: $st, $rot deg <= $max" \
+      "'$st' == 'refined' and $rot <= $max"
+  done
+}
+from_starts ours1 "5 0" 0.5 1 2 3 4
+from_starts ours2 "1 0.05" 0.45 1 2 3 4 5
 
 SYNTH="$OUT/synth"
 "$LIMNER_BIN/limner" synth --out "$SYNTH" --quiet

@@ -6,7 +6,8 @@
 # edges and keeps them coarse; the joint step aligns them to the colors of
 # the refined frames they overlap (an affine exposure per image is part of
 # its model). Asserts, against --no-joint on the same store:
-#   - without the step the dark frames stay coarse, with it each one is
+#   - without the step the dark frames stay coarse or are placed by the
+#     road fallback (which the step does not hold), with it each one is
 #     refined to <= 0.2 deg / 3 cm (measured 0.011-0.051 deg, <= 1 cm);
 #   - no other frame's pose changes (they hold);
 #   - the color error is lower with the step;
@@ -41,7 +42,13 @@ for name in $BLURRED; do
   deg=$(json "$OUT/joint.errors.json" "j['$name']['deg']")
   m=$(json "$OUT/joint.errors.json" "j['$name']['m']")
   echo "$name: own alignment $before; with the joint step $st, $deg deg, $m m"
-  check "$name kept coarse by its own alignment" "'$before' == 'coarse'"
+  # Its own alignment refuses it; the road fallback may place it (paint
+  # and poles survive the dark exposure), but such a pose does not hold:
+  # it moves in the joint step like a coarse one.
+  method=$(json "$OUT/nojoint.json" \
+    "[i for i in j['images'] if i['name'] == '$name'][0]['alignment']['method']")
+  check "$name not held by its own alignment ($before, method '$method')" \
+    "'$before' == 'coarse' or '$method' == 'road'"
   check "$name refined by the joint step" "'$st' == 'refined'"
   check "$name rotation error $deg <= 0.2 deg" "$deg <= 0.2"
   check "$name translation error $m <= 0.03 m" "$m <= 0.03"

@@ -34,12 +34,8 @@ struct RenderedStreet {
   }
 };
 
-namespace street_internal {
-
-constexpr double kHeight = 1.6, kPoleRadius = 0.12, kPoleTop = 6.0;
-
 // World: x forward, y left, z up; the ground is z = 0.
-inline bool Painted(double x, double y) {
+inline bool PaintedRoad(double x, double y) {
   if (x < 3 || x > 45) return false;
   if (std::fabs(std::fabs(y) - 1.75) < 0.075) return true;                   // lane lines
   if (std::fabs(y) < 0.075 && std::fmod(x, 9.0) < 3.0) return true;          // dashed centre
@@ -47,6 +43,24 @@ inline bool Painted(double x, double y) {
     return true;
   return false;
 }
+
+inline void AddScenePoint(Scene* scene, const Eigen::Vector3d& p, const Eigen::Vector3f& n,
+                          float intensity) {
+  scene->point_ids.push_back(static_cast<uint32_t>(scene->size()));
+  scene->positions.push_back(p.cast<float>());
+  scene->normals.push_back(n);
+  scene->spacing.push_back(0.08f);
+  scene->intensity.push_back(intensity);
+}
+
+// A small deterministic texture on the asphalt, so intensity is not binary.
+inline float AsphaltIntensity(double x, double y) {
+  return 0.15f + 0.02f * static_cast<float>(std::sin(7 * x + 3 * y));
+}
+
+namespace street_internal {
+
+constexpr double kHeight = 1.6, kPoleRadius = 0.12, kPoleTop = 6.0;
 
 inline std::vector<Eigen::Vector2d> PoleCentres() {
   std::vector<Eigen::Vector2d> c;
@@ -76,18 +90,13 @@ inline RenderedStreet MakeRenderedStreet(const StreetOptions& o = StreetOptions(
                              Eigen::AngleAxisd(o.pitch_deg * k, Eigen::Vector3d::UnitX()));
   s.world_from_camera = Rigid3d(q, Eigen::Vector3d(0, 0, kHeight));
   auto add = [&](const Eigen::Vector3d& p, const Eigen::Vector3f& n, float intensity) {
-    s.scene.point_ids.push_back(static_cast<uint32_t>(s.scene.size()));
-    s.scene.positions.push_back(p.cast<float>());
-    s.scene.normals.push_back(n);
-    s.scene.spacing.push_back(0.08f);
-    s.scene.intensity.push_back(intensity);
+    AddScenePoint(&s.scene, p, n, intensity);
   };
   for (double x = 3; x <= 45; x += 0.08)
     for (double y = -6; y <= 6; y += 0.08) {
-      // A small deterministic texture on the asphalt, so intensity is not binary.
-      const float asphalt = 0.15f + 0.02f * static_cast<float>(std::sin(7 * x + 3 * y));
-      const bool paint = o.paint && Painted(x, y);
-      add(Eigen::Vector3d(x, y, 0), Eigen::Vector3f::UnitZ(), paint ? 1.0f : asphalt);
+      const bool paint = o.paint && PaintedRoad(x, y);
+      add(Eigen::Vector3d(x, y, 0), Eigen::Vector3f::UnitZ(),
+          paint ? 1.0f : AsphaltIntensity(x, y));
       ++s.ground_points;
     }
   const std::vector<Eigen::Vector2d> centres = PoleCentres();
@@ -114,7 +123,7 @@ inline RenderedStreet MakeRenderedStreet(const StreetOptions& o = StreetOptions(
       if (d.z() < -1e-9) {
         best = kHeight / -d.z();
         const Eigen::Vector3d hit = C + best * d;
-        g = o.paint && Painted(hit.x(), hit.y()) ? 210 : 70;
+        g = o.paint && PaintedRoad(hit.x(), hit.y()) ? 210 : 70;
       }
       if (o.poles) {
         const double a = d.head<2>().squaredNorm();

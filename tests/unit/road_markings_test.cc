@@ -12,21 +12,16 @@
 #include <vector>
 
 #include "tests/unit/expect_error.h"
+#include "tests/unit/rendered_street.h"
 
 namespace limner {
 namespace {
 
 constexpr double kHeight = 1.6;
 
-// World: x forward, y left, z up; the ground is z = 0.
-bool Painted(double x, double y) {
-  if (x < 3 || x > 45) return false;
-  if (std::fabs(std::fabs(y) - 1.75) < 0.075) return true;                   // lane lines
-  if (std::fabs(y) < 0.075 && std::fmod(x, 9.0) < 3.0) return true;          // dashed centre
-  if (x > 12 && x < 18 && std::fabs(y) < 3 && std::fmod(x - 12, 1.0) < 0.5)  // crosswalk
-    return true;
-  return false;
-}
+using test::AddScenePoint;
+using test::AsphaltIntensity;
+using test::PaintedRoad;
 
 struct Road {
   Camera camera;
@@ -52,17 +47,12 @@ Road MakeRoad() {
   R << 0, 0, 1, -1, 0, 0, 0, -1, 0;
   r.world_from_camera = Rigid3d(Eigen::Quaterniond(R), Eigen::Vector3d(0, 0, kHeight));
   auto add = [&](const Eigen::Vector3d& p, const Eigen::Vector3f& n, float intensity) {
-    r.scene.point_ids.push_back(static_cast<uint32_t>(r.scene.size()));
-    r.scene.positions.push_back(p.cast<float>());
-    r.scene.normals.push_back(n);
-    r.scene.spacing.push_back(0.08f);
-    r.scene.intensity.push_back(intensity);
+    AddScenePoint(&r.scene, p, n, intensity);
   };
   for (double x = 3; x <= 40; x += 0.08)
     for (double y = -5; y <= 5; y += 0.08) {
-      // A small deterministic texture on the asphalt, so intensity is not binary.
-      const float asphalt = 0.15f + 0.02f * static_cast<float>(std::sin(7 * x + 3 * y));
-      add(Eigen::Vector3d(x, y, 0), Eigen::Vector3f::UnitZ(), Painted(x, y) ? 1.0f : asphalt);
+      add(Eigen::Vector3d(x, y, 0), Eigen::Vector3f::UnitZ(),
+          PaintedRoad(x, y) ? 1.0f : AsphaltIntensity(x, y));
       ++r.ground_points;
     }
   // A wall at x = 30 with bright vertical stripes: not ground, never selected.
@@ -80,7 +70,7 @@ Road MakeRoad() {
       const double t = kHeight / -d.z();
       const Eigen::Vector3d hit = r.world_from_camera.translation + t * d;
       if (hit.x() > 29.9) continue;  // the wall (left mid gray)
-      const uint8_t g = Painted(hit.x(), hit.y()) ? 210 : 70;
+      const uint8_t g = PaintedRoad(hit.x(), hit.y()) ? 210 : 70;
       uint8_t* px = &r.pixels[(static_cast<size_t>(v) * r.camera.width + u) * 3];
       px[0] = px[1] = px[2] = g;
     }
@@ -120,11 +110,7 @@ TEST(RoadMarkings, SelectsTheGroundOnly) {
   // is free) stays, a roof level with the camera, a point whose normal is
   // unknown (zero) and the wall's points go.
   auto add = [&](const Eigen::Vector3d& p, const Eigen::Vector3f& n) {
-    r.scene.point_ids.push_back(static_cast<uint32_t>(r.scene.size()));
-    r.scene.positions.push_back(p.cast<float>());
-    r.scene.normals.push_back(n);
-    r.scene.spacing.push_back(0.08f);
-    r.scene.intensity.push_back(1.0f);
+    AddScenePoint(&r.scene, p, n, 1.0f);
   };
   add(Eigen::Vector3d(8, 0.5, 0), -Eigen::Vector3f::UnitZ());
   add(Eigen::Vector3d(8, 0.5, kHeight - 0.5), Eigen::Vector3f::UnitZ());

@@ -35,20 +35,36 @@ TEST(RoadStructure, FindsTheRotationFromAFewDegreesOff) {
     const double err =
         RotationDistanceDeg(r.world_from_camera.rotation, s.world_from_camera.rotation);
     EXPECT_TRUE(r.accepted) << r.reason;
-    const Eigen::AngleAxisd e(s.world_from_camera.rotation.inverse() *
-                              r.world_from_camera.rotation);
-    const Eigen::Vector3d w = e.axis() * e.angle() * 180 / M_PI;
-    const RoadStructureResult at_truth =
-        AlignRoadStructure(s.scene, s.camera, s.world_from_camera, s.view(), TestOptions());
-    EXPECT_LT(err, 0.1) << "error rot_cam " << w.transpose() << " score " << r.score
-                        << " truth start: " << at_truth.score_start << " from " << rpy.transpose()
-                        << ": paint " << r.paint_ncc << " poles " << r.pole_z << " roll image "
-                        << r.roll_image_deg << " pose " << r.roll_pose_deg;
+    if (!(err < 0.1)) {
+      const Eigen::AngleAxisd e(s.world_from_camera.rotation.inverse() *
+                                r.world_from_camera.rotation);
+      const RoadStructureResult at_truth =
+          AlignRoadStructure(s.scene, s.camera, s.world_from_camera, s.view(), TestOptions());
+      ADD_FAILURE() << "from " << rpy.transpose() << ": " << err << " deg off, rot_cam "
+                    << (e.axis() * e.angle() * 180 / M_PI).transpose() << ", score " << r.score
+                    << " (at the truth " << at_truth.score_start << "), paint " << r.paint_ncc
+                    << ", poles " << r.pole_z << ", roll image " << r.roll_image_deg << " pose "
+                    << r.roll_pose_deg;
+    }
     // Translation is held.
     EXPECT_EQ(r.world_from_camera.translation, start.translation);
     EXPECT_GT(r.score - r.runner_up, TestOptions().min_margin);
     EXPECT_GT(r.pole_points, 0);
   }
+}
+
+// A camera carried upside down (rolled 180 deg): its up finds no ground
+// below it, the opposite one does, and the image lines (which have no sign)
+// still give the roll.
+TEST(RoadStructure, FindsAnUpsideDownCamera) {
+  test::StreetOptions so;
+  so.roll_deg = 180.8;
+  const test::RenderedStreet s = test::MakeRenderedStreet(so);
+  const Rigid3d start = Start(s.world_from_camera, 2, 2, 2);
+  const RoadStructureResult r =
+      AlignRoadStructure(s.scene, s.camera, start, s.view(), TestOptions());
+  EXPECT_TRUE(r.accepted) << r.reason;
+  EXPECT_LT(RotationDistanceDeg(r.world_from_camera.rotation, s.world_from_camera.rotation), 0.1);
 }
 
 TEST(RoadStructure, RefusesWithoutPaint) {
@@ -108,6 +124,12 @@ TEST(RoadStructure, RejectsBadOptions) {
   o = RoadStructureOptions();
   o.max_ground_points = 10;
   testing::ExpectErrorContains([&] { o.Validate(); }, {"max_ground_points", "10"});
+  o = RoadStructureOptions();
+  o.grid_step_deg = 0.1;  // 121^3 rotations
+  testing::ExpectErrorContains([&] { o.Validate(); }, {"too large", "0.1"});
+  o = RoadStructureOptions();
+  o.min_paint_ncc = 2;
+  testing::ExpectErrorContains([&] { o.Validate(); }, {"min_paint_ncc", "2"});
   o = RoadStructureOptions();
   o.vertical.stripe_px = 4;
   testing::ExpectErrorContains([&] { o.Validate(); }, {"stripe_px", "4"});
