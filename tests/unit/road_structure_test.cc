@@ -114,6 +114,34 @@ TEST(RoadStructure, AlignImageFallsBackToTheRoad) {
   EXPECT_NE(off.reason.find("too few edges"), std::string::npos) << off.reason;
 }
 
+// The LiDAR's paint shifted 0.35 m sideways (as a map whose intensity lags
+// its positions would be): the road score moves the camera off the truth,
+// and the edges at the start (the truth: poles and horizon) say it got
+// worse, so AlignImage refuses the road pose.
+TEST(RoadStructure, AlignImageRefusesARoadPoseTheEdgesContradict) {
+  test::RenderedStreet s = test::MakeRenderedStreet();
+  for (size_t i = 0; i < s.scene.size(); ++i) {
+    const Eigen::Vector3f& p = s.scene.positions[i];
+    if (std::fabs(p.z()) > 1e-4) continue;  // ground only
+    s.scene.intensity[i] =
+        test::PaintedRoad(p.x(), p.y() - 0.35) ? 1.0f : test::AsphaltIntensity(p.x(), p.y());
+  }
+  AlignOptions o;
+  o.min_edge_points = 1000000;  // the edge stages refuse at once
+  o.edge_only_min_edge_points = 1000000;
+  o.road = TestOptions();
+  const AlignResult r = AlignImage(s.scene, s.camera, s.world_from_camera, s.view(), o);
+  ASSERT_TRUE(r.road_tried);
+  EXPECT_EQ(r.status, "coarse") << "road pose "
+                                << RotationDistanceDeg(r.world_from_camera.rotation,
+                                                       s.world_from_camera.rotation)
+                                << " deg off";
+  EXPECT_FALSE(r.road.accepted);
+  EXPECT_NE(r.reason.find("contradicts the image: its edge score is worse"), std::string::npos)
+      << r.reason;
+  EXPECT_LT(RotationDistanceDeg(r.world_from_camera.rotation, s.world_from_camera.rotation), 1e-9);
+}
+
 TEST(RoadStructure, RejectsBadOptions) {
   RoadStructureOptions o;
   o.grid_step_deg = 8;
