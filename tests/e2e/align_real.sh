@@ -110,6 +110,19 @@ from_starts() {
 from_starts ours1 "5 0" 0.5 1 2 3 4
 from_starts ours2 "1 0.05" 0.45 1 2 3 4 5
 
+# The road fallback alone (every edge result refused) on each real scene
+# from 3/3/3: a cue of its own, not tuned to ours1. Measured: manual0
+# 0.264, ours1 0.340, ours2 0.305, ours3 0.159 deg.
+for s in manual0 ours1 ours2 ours3; do
+  "$B" --bundle "$DATA/$s" --rpy 3 3 3 --opt min_edge_points 10000000 \
+    --json "$OUT/${s}_road.json" >"$OUT/${s}_road.log"
+  st=$(json "$OUT/${s}_road.json" "j['rows'][0]['status']")
+  m=$(json "$OUT/${s}_road.json" "j['rows'][0]['method']")
+  rot=$(json "$OUT/${s}_road.json" "j['rows'][0]['rotation_error_deg']")
+  check "$s by the road fallback alone: $st ($m), $rot deg <= 0.45" \
+    "'$st' == 'refined' and '$m' == 'road' and $rot <= 0.45"
+done
+
 SYNTH="$OUT/synth"
 "$LIMNER_BIN/limner" synth --out "$SYNTH" --quiet
 "$B" --bundle "$SYNTH" --perturb 5 0.3 --markings --json "$OUT/synth_5deg.json" \
