@@ -334,7 +334,9 @@ ColorizeResult ColorizeBundle(const Bundle& bundle, const PointCloud& map,
           std::lock_guard<std::mutex> lock(progress_mutex);
           ++done;
           say("colorize: image " + std::to_string(done) + "/" + std::to_string(num_images) + " " +
-              entry.name + ": " + r.status + ", " + std::to_string(r.candidates) + " candidates");
+              entry.name + ": " + r.status +
+              (r.alignment.method == "road" ? " (road fallback)" : "") + ", " +
+              std::to_string(r.candidates) + " candidates");
         }
       },
       1);
