@@ -42,6 +42,12 @@ void MarkingImage::Build(const ImageView& image, const MarkingOptions& options) 
   data_.assign(f.begin<float>(), f.end<float>());
 }
 
+bool FacesUp(const Eigen::Vector3f& normal, const Eigen::Vector3d& up, double up_cos) {
+  const Eigen::Vector3d n = normal.cast<double>();
+  const double length = n.norm();
+  return length > 0 && std::fabs(n.dot(up)) >= up_cos * length;
+}
+
 MarkingPoints SelectMarkingPoints(const Scene& scene, const Rigid3d& world_from_camera,
                                   const MarkingOptions& options) {
   options.Validate();
@@ -51,11 +57,7 @@ MarkingPoints SelectMarkingPoints(const Scene& scene, const Rigid3d& world_from_
   const Eigen::Vector3d up = world_from_camera.rotation * Eigen::Vector3d(0, -1, 0);
   const Eigen::Vector3d centre = world_from_camera.translation;
   for (size_t i = 0; i < scene.size(); ++i) {
-    // Unoriented normals (either sign is ground); a zero normal is one the
-    // geometry could not determine, so the point's surface is unknown.
-    const Eigen::Vector3d n = scene.normals[i].cast<double>();
-    const double length = n.norm();
-    if (length == 0 || std::fabs(n.dot(up)) < options.up_cos * length) continue;
+    if (!FacesUp(scene.normals[i], up, options.up_cos)) continue;
     const Eigen::Vector3d p = scene.origin + scene.positions[i].cast<double>();
     if ((p - centre).dot(up) > -options.below_m) continue;
     out.world.push_back(p);

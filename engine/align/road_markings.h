@@ -56,6 +56,11 @@ struct MarkingPoints {
   std::vector<double> intensity;
   size_t size() const { return world.size(); }
 };
+// Whether a point with this normal faces `up` (unit) within acos(up_cos).
+// Normals are unoriented (either sign is ground); a zero normal is one the
+// geometry could not determine, so the point's surface is unknown: no.
+bool FacesUp(const Eigen::Vector3f& normal, const Eigen::Vector3d& up, double up_cos);
+
 MarkingPoints SelectMarkingPoints(const Scene& scene, const Rigid3d& world_from_camera,
                                   const MarkingOptions& options);
 

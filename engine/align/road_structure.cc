@@ -97,9 +97,7 @@ MarkingPoints SelectGroundFrom(const Scene& scene, const Rigid3d& seed_pose,
     if (plane->Height(centre) < o.markings.below_m) return MarkingPoints();
     out = MarkingPoints();
     for (size_t i = 0; i < scene.size(); ++i) {
-      const Eigen::Vector3d n = scene.normals[i].cast<double>();
-      const double length = n.norm();
-      if (length == 0 || std::fabs(n.dot(up)) < o.markings.up_cos * length) continue;
+      if (!FacesUp(scene.normals[i], up, o.markings.up_cos)) continue;
       const Eigen::Vector3d p = scene.origin + scene.positions[i].cast<double>();
       const Eigen::Vector3d d = p - centre;
       const double range = (d - d.dot(up) * up).norm();
