@@ -158,6 +158,10 @@ std::vector<AlignEvalRow> EvaluateAlignmentOnBundle(const std::string& dir,
   if (fs::exists(ref_path))
     for (const NamedPose& p : ReadImagePoses(ref_path.string())) reference[p.name] = p.pose;
 
+  std::map<std::string, Rigid3d> compare;
+  if (!options.compare_poses_path.empty())
+    for (const NamedPose& p : ReadImagePoses(options.compare_poses_path)) compare[p.name] = p.pose;
+
   const PointCloud cloud = ReadMap(bundle.map_path);
   NormalOptions no;
   no.threads = 1;
@@ -216,6 +220,18 @@ std::vector<AlignEvalRow> EvaluateAlignmentOnBundle(const std::string& dir,
         ExtractScene(geometry, &cloud.intensity, 0, camera, gt, so, &reference_scene);
         row.markings = AuditMarkings(reference_scene, camera, img, start, gt,
                                      row.result.world_from_camera, options.marking);
+      }
+    }
+    if (auto c = compare.find(im.name); c != compare.end()) {
+      const Rigid3d& refined = row.result.world_from_camera;
+      row.has_compare = true;
+      row.rot_to_compare_deg = RotationDistanceDeg(refined.rotation, c->second.rotation);
+      row.disp_to_compare_px = MedianDisplacement(scene, camera, refined, c->second);
+      if (row.has_reference) {
+        row.compare_rot_to_reference_deg =
+            RotationDistanceDeg(c->second.rotation, ref->second.rotation);
+        row.compare_disp_to_reference_px =
+            MedianDisplacement(scene, camera, c->second, ref->second);
       }
     }
     if (!options.debug_dir.empty()) {
@@ -281,6 +297,11 @@ std::vector<AlignEvalRow> EvaluateAlignmentOnBundle(const std::string& dir,
           *log << " | markings: no score at the reference (" << m.ground_points
                << " ground points, " << m.points << " in the image, or no intensity contrast)";
       }
+      if (row.has_compare)
+        *log << std::setprecision(3) << " | compare: refined to it " << row.rot_to_compare_deg
+             << " deg / " << row.disp_to_compare_px << " px, it to reference "
+             << row.compare_rot_to_reference_deg << " deg / " << row.compare_disp_to_reference_px
+             << " px";
       *log << "\n";
       log->flush();
     }

@@ -34,6 +34,13 @@ struct AlignEvalRow {
   double disp_before_px = 0, disp_after_px = 0;  // median pixel displacement of scene points
   Eigen::Vector3d error_rot_cam_deg = Eigen::Vector3d::Zero();  // refined vs reference
   MarkingAudit markings;                                        // when AlignEvalOptions::markings
+  // Against another estimate of this image's pose (AlignEvalOptions::
+  // compare_poses_path), e.g. one made from another scan of the same rig: the
+  // median displacement on this scene from the refined pose to it, and from
+  // it to the reference.
+  bool has_compare = false;
+  double rot_to_compare_deg = 0, disp_to_compare_px = 0;
+  double compare_rot_to_reference_deg = 0, compare_disp_to_reference_px = 0;
 };
 
 struct AlignEvalOptions {
@@ -56,6 +63,9 @@ struct AlignEvalOptions {
   std::string debug_dir;
   bool markings = false;  // audit each image with the road-marking check
   MarkingOptions marking;
+  // An image_poses.txt whose poses (matched by image name) each refined pose
+  // is compared with; empty = none.
+  std::string compare_poses_path;
 };
 
 std::vector<AlignEvalRow> EvaluateAlignmentOnBundle(const std::string& bundle_dir,

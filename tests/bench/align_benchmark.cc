@@ -4,8 +4,12 @@
 //
 // Development driver: `align_benchmark --bundle DIR [--perturb DEG M]
 // [--rpy ROLL PITCH YAW] [--max-images N] [--json FILE] [--hp SIGMA RADIUS]
-// [--wide DEG STEP] [--markings] [--opt NAME VALUE]...` runs AlignImage on every image of a session
-// bundle and prints per-image errors against DIR/ground_truth/reference_poses.txt.
+// [--wide DEG STEP] [--markings] [--opt NAME VALUE]... [--poses-out FILE]
+// [--compare POSES]` runs AlignImage on every image of a session bundle and
+// prints per-image errors against DIR/ground_truth/reference_poses.txt;
+// --poses-out writes the refined poses as an image_poses.txt, --compare
+// measures each refined pose against another estimate of it (e.g. made from
+// another scan of the same rig).
 #include <benchmark/benchmark.h>
 
 #include <algorithm>
@@ -22,7 +26,9 @@
 #include "engine/align/alignment.h"
 #include "engine/align/road_markings.h"
 #include "engine/align/synthetic_scene.h"
+#include "engine/core/atomic_file.h"
 #include "engine/core/check.h"
+#include "engine/core/pose_io.h"
 
 namespace limner {
 namespace {
@@ -71,7 +77,7 @@ BENCHMARK(BM_AlignImage)->Unit(benchmark::kMillisecond)->Iterations(3);
 int RunBundle(int argc, char** argv) {
   AlignEvalOptions o;
   std::string dir;
-  std::string json_path;
+  std::string json_path, poses_path;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--bundle" && i + 1 < argc) {
@@ -143,6 +149,10 @@ int RunBundle(int argc, char** argv) {
       }
     } else if (a == "--json" && i + 1 < argc) {
       json_path = argv[++i];
+    } else if (a == "--poses-out" && i + 1 < argc) {
+      poses_path = argv[++i];
+    } else if (a == "--compare" && i + 1 < argc) {
+      o.compare_poses_path = argv[++i];
     } else if (a == "--seed" && i + 1 < argc) {
       o.seed = static_cast<unsigned>(std::atoi(argv[++i]));
     } else {
@@ -167,6 +177,11 @@ int RunBundle(int argc, char** argv) {
   std::cout << "images " << rows.size() << " refined " << refined << " refined<=0.3deg " << good
             << " median rot " << median(rot) << " deg, trans " << median(trans) << " m, disp "
             << median(disp) << " px, time " << median(ms) << " ms\n";
+  if (!poses_path.empty()) {
+    std::vector<NamedPose> poses;
+    for (const AlignEvalRow& r : rows) poses.push_back({r.name, r.result.world_from_camera});
+    WriteFileAtomically(poses_path, FormatImagePoses(poses));
+  }
   if (!json_path.empty()) {
     std::ofstream j(json_path);
     LIMNER_CHECK(j, "cannot write " << json_path);
@@ -189,6 +204,11 @@ int RunBundle(int argc, char** argv) {
         << r.error_rot_cam_deg.x() << ", " << r.error_rot_cam_deg.y() << ", "
         << r.error_rot_cam_deg.z() << "]"
         << ", \"time_ms\": " << r.result.time_ms << ", \"method\": \"" << r.result.method << "\"";
+      if (r.has_compare)
+        j << ", \"compare\": {\"rotation_deg\": " << r.rot_to_compare_deg
+          << ", \"displacement_px\": " << r.disp_to_compare_px
+          << ", \"its_rotation_error_deg\": " << r.compare_rot_to_reference_deg
+          << ", \"its_displacement_px\": " << r.compare_disp_to_reference_px << "}";
       if (r.result.road_tried) {
         const RoadStructureResult& q = r.result.road;
         j << ", \"road\": {\"accepted\": " << (q.accepted ? "true" : "false")

@@ -24,7 +24,12 @@ DATA="$LIMNER_ROOT/tests/data/opencalib"
 
 refined=0
 for s in manual0 ours1 ours2 ours3; do
-  "$B" --bundle "$DATA/$s" --rpy 3 3 3 --markings --json "$OUT/$s.json" >"$OUT/$s.log"
+  # ours1 and ours2 are two scans of one rig: ours2 is also measured against
+  # ours1's refined pose (below).
+  cmp=()
+  [ "$s" = ours2 ] && cmp=(--compare "$OUT/ours1.poses")
+  "$B" --bundle "$DATA/$s" --rpy 3 3 3 --markings --json "$OUT/$s.json" \
+    --poses-out "$OUT/$s.poses" "${cmp[@]}" >"$OUT/$s.log"
   cut -c1-160 "$OUT/$s.log" | head -1
   st=$(json "$OUT/$s.json" "j['rows'][0]['status']")
   method=$(json "$OUT/$s.json" "j['rows'][0]['method']")
@@ -86,6 +91,24 @@ for s in ours1 ours2; do
 done
 d=$(mark ours3 "['optimum_to_reference_deg']")
 check "ours3 markings agree with the reference within $d <= 0.15 deg (measured 0.075)" "$d <= 0.15"
+
+# ours1 and ours2 are two scans that share one published extrinsic, and the
+# cues that place them differ (ours1: the road fallback's paint, poles and
+# vertical; ours2: depth and intensity edges with NID). Their two refined
+# poses, each found alone, must agree with each other far better than either
+# agrees with the published extrinsic: measured 3.8 px apart on ours2's scene
+# (0.46 deg, nearly all roll, which moves few pixels), while ours1's pose is
+# 10.8 px and ours2's 9.6 px from the reference (both pitch -0.25..-0.29 deg).
+apart=$(json "$OUT/ours2.json" "j['rows'][0]['compare']['displacement_px']")
+to_ref=$(json "$OUT/ours2.json" "j['rows'][0]['compare']['its_displacement_px']")
+d2=$(json "$OUT/ours2.json" "j['rows'][0]['displacement_px']")
+check "ours1 and ours2 refined alone agree: $apart px apart <= 5.5 (each $to_ref, $d2 px from the reference)" \
+  "$apart <= 5.5 and 2 * $apart < min($to_ref, $d2)"
+for s in ours1 ours2; do
+  p=$(json "$OUT/$s.json" "j['rows'][0]['error_rot_cam_deg'][0]")
+  check "$s refined puts the shared reference's pitch off by $p deg (measured -0.29, -0.25)" \
+    "-0.4 < $p < -0.15"
+done
 
 # From other starts: ours1 (road fallback) from random 5 deg rotations, ours2
 # (whose edges alone walk away from 1 deg starts; the fallback takes over
