@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <map>
 #include <nlohmann/json.hpp>
+#include <set>
 
 #include "engine/core/bundle.h"
 #include "engine/core/check.h"
@@ -81,6 +82,14 @@ std::string EvaluateColoring(const EvalOptions& options) {
     LIMNER_CHECK(i < map.size(), options.colored_path << ": row " << k << " has source_index " << i
                                                       << " beyond the map's " << map.size()
                                                       << " points");
+    // A colored map of another bundle can have indices in range: its points
+    // must also sit where this map's do (colored.ply keeps the coordinates;
+    // 1 cm allows for float storage of large coordinates).
+    const double off = (colored.positions[k] - map.positions[i]).norm();
+    LIMNER_CHECK(off <= 0.01 + 1e-6 * map.positions[i].norm(),
+                 options.colored_path << ": row " << k << " (source_index " << i << ") lies " << off
+                                      << " m from map point " << i << " of " << bundle.map_path
+                                      << ": this colored map was not made from this bundle");
     image_of[i] = colored.image_id.empty() ? 0 : colored.image_id[k];
     rgb_of[i] = colored.rgb[k];
   }
@@ -131,7 +140,13 @@ std::string EvaluateColoring(const EvalOptions& options) {
   std::map<std::string, Rigid3d> estimate;
   std::map<std::string, std::string> status;
   if (!options.report_path.empty()) {
+    std::set<std::string> names;
+    for (const BundleImage& im : bundle.images) names.insert(im.name);
     for (const ReportImage& r : ReadReportImages(options.report_path)) {
+      LIMNER_CHECK(names.count(r.name), options.report_path
+                                            << ": image '" << r.name << "' is not in the bundle "
+                                            << options.bundle_dir
+                                            << ": this report was not made from this bundle");
       estimate[r.name] = r.world_from_camera;
       status[r.name] = r.status;
     }

@@ -317,6 +317,22 @@ void SessionStore::RequireIdle(const std::string& sid) {
     throw Conflict("session '" + sid + "' is processing: wait for its jobs to finish");
 }
 
+std::unique_lock<std::mutex> SessionStore::LockSessionWrites(const std::string& sid,
+                                                             const std::string& what) {
+  std::shared_ptr<std::mutex> m;
+  {
+    std::lock_guard<std::mutex> lock(write_locks_mutex_);
+    std::shared_ptr<std::mutex>& slot = write_locks_[sid];
+    if (!slot) slot = std::make_shared<std::mutex>();
+    m = slot;
+  }
+  std::unique_lock<std::mutex> lock(*m, std::try_to_lock);
+  if (!lock.owns_lock())
+    throw Conflict("session '" + sid + "' is busy installing a map or starting a run: retry " +
+                   what + " when it is done");
+  return lock;
+}
+
 std::string SessionStore::SessionJsonFromRow(const SessionRow& row) {
   const JobCounts c = queue_->Count(row.id);
   const std::vector<CameraRow> cameras = catalog_->ListCameras(row.id);
@@ -388,6 +404,10 @@ void SessionStore::DeleteSession(const std::string& sid) {
   // one of them finds its row gone and its output directory removed.
   catalog_->DeleteSession(sid);
   DropData(sid);
+  {
+    std::lock_guard<std::mutex> lock(write_locks_mutex_);
+    write_locks_.erase(sid);
+  }
   std::error_code ec;
   fs::remove_all(SessionDir(sid), ec);
   if (ec) Log("delete " + sid + ": " + ec.message());
@@ -404,6 +424,7 @@ std::string SessionStore::NewUploadPath(const std::string& sid) {
 std::string SessionStore::InstallMap(const std::string& sid, const std::string& upload,
                                      const std::string& format_name) {
   RequireSession(sid);
+  const std::unique_lock<std::mutex> lock = LockSessionWrites(sid, "the map upload");
   RequireIdle(sid);
   const std::string shown = "map." + format_name;
   const std::string dir = SessionDir(sid);
@@ -507,6 +528,7 @@ std::string SessionStore::InstallImage(const std::string& sid, const std::string
   row.filename = filename;
   row.camera = camera_name;
   int width = 0, height = 0;
+  std::optional<CameraRow> camera;  // the camera it will be processed with, when known
   try {
     LIMNER_CHECK(ValidFileName(filename),
                  "image file name '" << filename
@@ -529,7 +551,6 @@ std::string SessionStore::InstallImage(const std::string& sid, const std::string
       row.timestamp = stamps.at(0).timestamp;
     }
     const std::vector<CameraRow> cameras = catalog_->ListCameras(sid);
-    std::optional<CameraRow> camera;
     if (!camera_name.empty()) {
       for (const CameraRow& c : cameras)
         if (c.name == camera_name) camera = c;
@@ -559,12 +580,14 @@ std::string SessionStore::InstallImage(const std::string& sid, const std::string
   fs::create_directories(SessionDir(sid) + "/images", ec);
   Rename(upload, SessionDir(sid) + "/" + shown);
   catalog_->PutImage(sid, row);
-  return json{{"filename", filename}, {"camera", camera_name}}.dump();
+  return json{{"filename", filename}, {"camera", camera ? camera->name : camera_name}}.dump();
 }
 
 std::string SessionStore::StartProcessing(const std::string& sid, bool refine,
                                           const std::string& merge) {
-  const SessionRow row = RequireSession(sid);
+  RequireSession(sid);
+  const std::unique_lock<std::mutex> lock = LockSessionWrites(sid, "process");
+  const SessionRow row = RequireSession(sid);  // after the lock: a map install may have set it
   RequireIdle(sid);
   ParseMergeMode(merge);
   const std::string dir = SessionDir(sid);

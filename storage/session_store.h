@@ -108,6 +108,10 @@ class SessionStore {
  private:
   SessionRow RequireSession(const std::string& sid);
   void RequireIdle(const std::string& sid);
+  // Map installs and process starts of one session, one at a time: they
+  // move the map aside and number runs, so a second one while the first is
+  // under way is refused (Conflict naming `what`) rather than interleaved.
+  std::unique_lock<std::mutex> LockSessionWrites(const std::string& sid, const std::string& what);
   std::string SessionDir(const std::string& sid) const;
   std::string RunDir(const std::string& sid, int64_t run) const;
   std::shared_ptr<SessionData> Data(const std::string& sid);
@@ -128,6 +132,8 @@ class SessionStore {
   std::unique_ptr<Catalog> catalog_;
   std::unique_ptr<JobQueue> queue_;
   std::mutex cache_mutex_;
+  std::mutex write_locks_mutex_;  // guards write_locks_
+  std::map<std::string, std::shared_ptr<std::mutex>> write_locks_;
   std::map<std::string, std::shared_ptr<SessionData>> cache_;
   uint64_t cache_clock_ = 0;
   std::atomic<bool> stop_{false};

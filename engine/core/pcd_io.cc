@@ -15,6 +15,7 @@
 #include <cctype>
 #include <cerrno>
 #include <cmath>
+#include <cstdlib>
 #include <cstring>
 #include <fstream>
 #include <sstream>
@@ -241,7 +242,11 @@ std::vector<uint64_t> ValidatePcdBody(const std::string& path, const PcdHeader& 
     }
   } else {
     size_t values_per_line = 0;
-    for (const PcdField& f : h.fields) values_per_line += f.count;
+    std::vector<const PcdField*> field_of_value;  // names a bad value in the message
+    for (const PcdField& f : h.fields) {
+      values_per_line += f.count;
+      field_of_value.insert(field_of_value.end(), f.count, &f);
+    }
     std::ifstream in(path, std::ios::binary);
     in.seekg(static_cast<std::streamoff>(h.data_offset));
     std::string line;
@@ -253,8 +258,19 @@ std::vector<uint64_t> ValidatePcdBody(const std::string& path, const PcdHeader& 
       for (size_t i = 0; i < line.size();) {
         while (i < line.size() && std::isspace(static_cast<unsigned char>(line[i]))) ++i;
         if (i == line.size()) break;
-        ++n;
+        const size_t begin = i;
         while (i < line.size() && !std::isspace(static_cast<unsigned char>(line[i]))) ++i;
+        // PCL's ascii reader turns what it cannot parse into 0 without a word,
+        // so every value is checked here ("nan" and "inf" are numbers to it).
+        const std::string token = line.substr(begin, i - begin);
+        char* end = nullptr;
+        std::strtod(token.c_str(), &end);
+        if (end != token.c_str() + token.size() && n < field_of_value.size()) {
+          LIMNER_THROW(path << ": line " << line_no << " (point " << lines.size() << "): field '"
+                            << field_of_value[n]->name << "': cannot parse '" << token.substr(0, 40)
+                            << "' as a number");
+        }
+        ++n;
       }
       if (n == 0) continue;
       if (n != values_per_line) {

@@ -32,7 +32,17 @@ struct ApiClient::Impl {
   explicit Impl(const std::string& u) : url(u), client(u) {}
 
   std::string Check(const httplib::Result& r, const std::string& what) {
-    if (!r) LIMNER_THROW(url << ": " << what << ": " << httplib::to_string(r.error()));
+    if (!r) {
+      // httplib names only the stage ("Connection", "Read"): say what it means.
+      std::string why = httplib::to_string(r.error());
+      if (r.error() == httplib::Error::Connection)
+        why = "cannot connect (is limnerd running and listening there?)";
+      else if (r.error() == httplib::Error::Read)
+        why = "the connection closed before the answer was read";
+      else if (r.error() == httplib::Error::Write)
+        why = "the connection closed while the request was sent";
+      LIMNER_THROW(url << ": " << what << ": " << why);
+    }
     if (r->status >= 200 && r->status < 300) return r->body;
     std::string code = "http_" + std::to_string(r->status), message = r->body;
     try {
@@ -67,6 +77,10 @@ std::string ApiClient::Get(const std::string& path) {
 std::string ApiClient::Post(const std::string& path, const std::string& json) {
   return impl_->Check(impl_->client.Post(path.c_str(), impl_->headers, json, "application/json"),
                       "POST " + path);
+}
+
+std::string ApiClient::Delete(const std::string& path) {
+  return impl_->Check(impl_->client.Delete(path.c_str(), impl_->headers), "DELETE " + path);
 }
 
 std::string ApiClient::PutText(const std::string& path, const std::string& body) {

@@ -25,6 +25,7 @@ class ApiClient {
   std::string Post(const std::string& path, const std::string& json);
   std::string PutFile(const std::string& path, const std::string& file);
   std::string PutText(const std::string& path, const std::string& body);
+  std::string Delete(const std::string& path);
   // Streams the body into `out_path` (atomically: temp file, then rename).
   void Download(const std::string& path, const std::string& out_path);
 

@@ -65,6 +65,9 @@ struct UploadArgs {
   std::string name;
 };
 
+void UploadInto(ApiClient& api, const std::string& sid, const UploadArgs& args,
+                const Bundle& bundle);
+
 void RunUpload(const UploadArgs& args) {
   const Bundle bundle = LoadBundle(args.bundle);  // checks the bundle before sending anything
   ApiClient api(args.server);
@@ -73,8 +76,26 @@ void RunUpload(const UploadArgs& args) {
   const nlohmann::json created =
       nlohmann::json::parse(api.Post("/api/v1/sessions", nlohmann::json{{"name", name}}.dump()));
   const std::string sid = created.at("id").get<std::string>();
-  const std::string base = "/api/v1/sessions/" + sid;
   std::fprintf(stderr, "upload: session %s\n", sid.c_str());
+  try {
+    UploadInto(api, sid, args, bundle);
+  } catch (const Error& e) {
+    // A half-uploaded session is of no use to anyone: remove it, best effort.
+    try {
+      api.Delete("/api/v1/sessions/" + sid);
+      std::fprintf(stderr, "upload: failed, session %s removed\n", sid.c_str());
+    } catch (const Error& d) {
+      std::fprintf(stderr, "upload: failed, and session %s could not be removed: %s\n", sid.c_str(),
+                   d.what());
+    }
+    throw;
+  }
+  std::printf("%s\n", sid.c_str());
+}
+
+void UploadInto(ApiClient& api, const std::string& sid, const UploadArgs& args,
+                const Bundle& bundle) {
+  const std::string base = "/api/v1/sessions/" + sid;
 
   std::string format = fs::path(bundle.map_path).extension().string().substr(1);
   for (char& c : format) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
@@ -116,7 +137,6 @@ void RunUpload(const UploadArgs& args) {
              nlohmann::json{{"refine", !args.no_refine}, {"merge", args.merge}}.dump());
     std::fprintf(stderr, "upload: processing queued (%zu image jobs)\n", bundle.images.size());
   }
-  std::printf("%s\n", sid.c_str());
 }
 
 struct WaitArgs {
@@ -203,7 +223,16 @@ void AddClientCommands(CLI::App& app) {
   auto pv = std::make_shared<ProvenanceArgs>();
   cmd = app.add_subcommand("provenance", "print a point's color candidates and the chosen one");
   cmd->add_option("sid", pv->sid, "session id")->required();
-  cmd->add_option("index", pv->index, "source_index of the point")->required();
+  cmd->add_option("index", pv->index, "source_index of the point")
+      ->required()
+      // CLI11 would wrap "-5" around to 2^64 - 5.
+      ->check(CLI::Validator(
+          [](std::string& text) {
+            return !text.empty() && text.find_first_not_of("0123456789") == std::string::npos
+                       ? std::string()
+                       : "must be a non-negative integer, got '" + text + "'";
+          },
+          "INDEX"));
   AddServerOptions(cmd, &pv->server);
   cmd->callback([pv] {
     ApiClient api(pv->server);

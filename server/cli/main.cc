@@ -1,11 +1,12 @@
 // limner: the offline CLI and the client of limnerd. Errors print one line
-// naming the problem and exit 1.
+// naming the problem and exit 1 (usage errors: 2).
 #include <CLI/CLI.hpp>
 #include <cstdio>
 #include <exception>
 
 #include "engine/core/check.h"
 #include "server/cli/commands.h"
+#include "storage/errors.h"
 #include "storage/process_memory.h"
 
 int main(int argc, char** argv) {
@@ -20,9 +21,13 @@ int main(int argc, char** argv) {
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
-    return app.exit(e);
+    // --help and --version exit 0; a usage error exits 2, apart from bad
+    // input (1).
+    return app.exit(e) == 0 ? 0 : 2;
   } catch (const limner::Error& e) {
-    std::fprintf(stderr, "limner: error: %s\n", e.what());
+    // The message names the input's file, line, byte or field; the source
+    // location and the failed condition are for the daemon's log, not users.
+    std::fprintf(stderr, "limner: error: %s\n", limner::storage::UserMessage(e.what()).c_str());
     return 1;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "limner: internal error: %s\n", e.what());

@@ -1,5 +1,6 @@
 #include "server/daemon/auth.h"
 
+#include <cctype>
 #include <fstream>
 
 #include "engine/core/check.h"
@@ -27,8 +28,11 @@ std::string LoadToken(const std::string& path) {
 }
 
 bool BearerMatches(const std::string& header, const std::string& token) {
-  const std::string prefix = "Bearer ";
-  if (header.compare(0, prefix.size(), prefix) != 0) return false;
+  // The scheme name is case-insensitive (RFC 9110 11.1); the token is not.
+  const std::string prefix = "bearer ";
+  if (header.size() < prefix.size()) return false;
+  for (size_t i = 0; i < prefix.size(); ++i)
+    if (std::tolower(static_cast<unsigned char>(header[i])) != prefix[i]) return false;
   const std::string given = Trim(header.substr(prefix.size()));
   unsigned diff = given.size() ^ token.size();
   for (size_t i = 0; i < token.size(); ++i)

@@ -1,5 +1,7 @@
 #include "server/daemon/compressed.h"
 
+#include "server/daemon/byte_ranges.h"
+
 namespace limner::daemon {
 
 std::string Gzip(const std::string& data) {
@@ -27,17 +29,12 @@ void SendPayload(const httplib::Request& req, httplib::Response& res,
                     req.get_header_value("Accept-Encoding").find("gzip") != std::string::npos;
   if (gzip) res.set_header("Content-Encoding", "gzip");
   res.set_header("Vary", "Accept-Encoding");
-  res.set_header("Accept-Ranges", "bytes");
   const size_t size = gzip ? payload->gzip.size() : payload->body.size();
-  res.set_content_provider(size, content_type,
-                           [payload, gzip](size_t offset, size_t length, httplib::DataSink& sink) {
-                             try {  // an exception in a provider would end the process
-                               const std::string& bytes = gzip ? payload->gzip : payload->body;
-                               return sink.write(bytes.data() + offset, length);
-                             } catch (...) {
-                               return false;
-                             }
-                           });
+  SendRanged(req, res, size, content_type,
+             [payload, gzip](size_t offset, size_t length, httplib::DataSink& sink) {
+               const std::string& bytes = gzip ? payload->gzip : payload->body;
+               return sink.write(bytes.data() + offset, length);
+             });
 }
 
 }  // namespace limner::daemon

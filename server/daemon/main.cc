@@ -18,10 +18,12 @@
 #include "engine/core/check.h"
 #include "server/daemon/api_error.h"
 #include "server/daemon/auth.h"
+#include "server/daemon/byte_ranges.h"
 #include "server/daemon/metrics.h"
 #include "server/daemon/router.h"
 #include "server/daemon/routes.h"
 #include "server/daemon/task_queue.h"
+#include "server/daemon/upload.h"
 #include "storage/process_memory.h"
 #include "storage/session_store.h"
 
@@ -202,9 +204,13 @@ int Run(const Flags& flags) {
     gauges.push_back({"limnerd_http_handlers_waiting", g.waiting});
     return gauges;
   });
-  // httplib checks Content-Length against this before any handler runs; the
-  // per-route limits (also without Content-Length) are in upload.cc.
-  server.set_payload_max_length(std::max(context.max_map_bytes, context.max_image_bytes));
+  // httplib checks Content-Length against this before any handler runs, and
+  // its body reader stops there. The per-route limits (also without
+  // Content-Length) are in upload.cc, which reads up to kDrainBytes past them
+  // to answer 413 on a connection that stays usable: httplib's own limit must
+  // not cut that read short.
+  server.set_payload_max_length(std::max(context.max_map_bytes, context.max_image_bytes) +
+                                kDrainBytes);
   // httplib's default also sets SO_REUSEPORT, which lets a second daemon
   // bind the same port and silently share its traffic. httplib calls this for
   // the listening socket only (accepted sockets do not get it); it is kept to
@@ -234,6 +240,13 @@ int Run(const Flags& flags) {
        "Content-Range, Content-Length, Accept-Ranges, X-Request-Id"},
       {"Access-Control-Max-Age", "600"},
   });
+  // No route takes PATCH. Registered so that httplib does not first read a
+  // length-less PATCH body until the read timeout: answered 405 at once.
+  server.Patch(".*", [](const httplib::Request& req, httplib::Response& res,
+                        const httplib::ContentReader& reader) {
+    if (HasBody(req)) DrainBody(reader);
+    res.status = 405;
+  });
   server.set_pre_routing_handler([](const httplib::Request& req, httplib::Response& res) {
     RequestContext& rc = CurrentRequest();
     rc.id = NewRequestId();
@@ -250,13 +263,35 @@ int Run(const Flags& flags) {
   // Statuses httplib produces itself (unknown route, Content-Length over the
   // limit, malformed request) get the JSON error shape too.
   server.set_error_handler([](const httplib::Request& req, httplib::Response& res) {
+    // httplib answers some requests before the pre-routing handler runs (a
+    // malformed request line or Range header): give those their own id.
+    RequestContext& rc = CurrentRequest();
+    if (rc.id.empty()) {
+      rc.id = NewRequestId();
+      rc.route = "refused by the HTTP parser";
+      rc.start = NowSeconds();
+      res.set_header("X-Request-Id", rc.id);
+    }
+    IgnoreRanges(req);
     if (!res.body.empty()) return;
+    const std::string& m = req.method;
+    if (m != "GET" && m != "HEAD" && m != "POST" && m != "PUT" && m != "DELETE" && m != "OPTIONS" &&
+        (res.status == 400 || res.status == 404)) {
+      res.status = 405;  // httplib answers a method no route uses with 400
+    }
+    if (res.status == 405) res.set_header("Allow", "GET, HEAD, POST, PUT, DELETE, OPTIONS");
     std::string code = "error", message = "request failed";
     if (res.status == 404)
       code = "not_found", message = "no route for " + req.method + " " + req.path;
-    if (res.status == 405) code = "method_not_allowed", message = req.method + " not allowed here";
+    if (res.status == 405)
+      code = "method_not_allowed",
+      message = req.method.substr(0, 40) + " is not supported (use GET, POST, PUT or DELETE)";
     if (res.status == 413) code = "payload_too_large", message = "request body exceeds the limit";
     if (res.status == 400) code = "bad_request", message = "malformed request";
+    if (res.status == 416)
+      code = "range_not_satisfiable",
+      message = "malformed Range header '" + req.get_header_value("Range").substr(0, 200) +
+                "' (expected bytes=FIRST-LAST, bytes=FIRST- or bytes=-SUFFIX)";
     res.set_content(ErrorJson(code, message, CurrentRequest().id), "application/json");
   });
   server.set_exception_handler([](const httplib::Request&, httplib::Response& res,
@@ -273,7 +308,8 @@ int Run(const Flags& flags) {
                     "application/json");
   });
   server.set_logger([&metrics](const httplib::Request& req, const httplib::Response& res) {
-    const RequestContext& rc = CurrentRequest();
+    RequestContext& rc = CurrentRequest();
+    if (rc.id.empty()) rc.id = NewRequestId(), rc.route = "refused by the HTTP parser";
     const double seconds = rc.start > 0 ? NowSeconds() - rc.start : 0;
     metrics.RecordRequest(rc.route, req.method, res.status, seconds);
     char line[1024];
@@ -282,6 +318,7 @@ int Run(const Flags& flags) {
                   rc.id.c_str(), req.remote_addr.c_str(), req.method.c_str(),
                   req.path.substr(0, 300).c_str(), rc.route.c_str(), res.status, seconds * 1000);
     LogLine(Timestamp() + " " + line);
+    rc = RequestContext();  // the thread's next request starts clean
   });
 
   if (port == 0) {

@@ -7,6 +7,7 @@
 #include "engine/core/check.h"
 #include "server/daemon/api_error.h"
 #include "server/daemon/auth.h"
+#include "server/daemon/byte_ranges.h"
 #include "server/daemon/task_queue.h"
 #include "server/daemon/upload.h"
 #include "storage/errors.h"
@@ -55,7 +56,7 @@ void DrainBody(const httplib::ContentReader& reader) {
   uint64_t total = 0;
   reader([&](const char*, size_t length) {
     total += length;
-    return total <= (256ull << 20);
+    return total <= kDrainBytes;
   });
 }
 
@@ -105,6 +106,9 @@ void Router::Add(const std::string& method, const std::string& path, RouteHandle
       SendError(res, 500, "internal",
                 "internal error (see the daemon log, request id " + CurrentRequest().id + ")");
     }
+    // A body the route did not send through SendRanged (JSON, errors) is
+    // served whole whatever the Range asked (RFC 9110 allows ignoring it).
+    IgnoreRanges(req);
   };
   const std::string pattern = ToRegex(path);
   if (method == "GET") {

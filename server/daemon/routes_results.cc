@@ -8,6 +8,7 @@
 #include <memory>
 
 #include "server/daemon/api_error.h"
+#include "server/daemon/byte_ranges.h"
 #include "server/daemon/routes.h"
 
 namespace limner::daemon {
@@ -48,23 +49,19 @@ void AddResultRoutes(Router& router, DaemonContext& ctx) {
         const size_t size = std::filesystem::file_size(path);
         res.set_header("Content-Disposition",
                        "attachment; filename=\"" + req.matches[1].str() + "." + format + "\"");
-        // The provider runs after this handler returned: it owns the stream
-        // and must not throw (an exception there ends the process).
-        res.set_content_provider(size, "application/octet-stream",
-                                 [file](size_t offset, size_t length, httplib::DataSink& sink) {
-                                   try {
-                                     if (!sink.is_writable()) return false;
-                                     char buffer[1 << 16];
-                                     file->seekg(static_cast<std::streamoff>(offset));
-                                     const size_t n = std::min(length, sizeof(buffer));
-                                     file->read(buffer, static_cast<std::streamsize>(n));
-                                     const size_t got = static_cast<size_t>(file->gcount());
-                                     if (got == 0) return false;
-                                     return sink.write(buffer, got);
-                                   } catch (...) {
-                                     return false;
-                                   }
-                                 });
+        // The provider runs after this handler returned: it owns the stream.
+        SendRanged(req, res, size, "application/octet-stream",
+                   [file](size_t offset, size_t length, httplib::DataSink& sink) {
+                     if (!sink.is_writable()) return false;
+                     char buffer[1 << 16];
+                     file->clear();
+                     file->seekg(static_cast<std::streamoff>(offset));
+                     const size_t n = std::min(length, sizeof(buffer));
+                     file->read(buffer, static_cast<std::streamsize>(n));
+                     const size_t got = static_cast<size_t>(file->gcount());
+                     if (got == 0) return false;
+                     return sink.write(buffer, got);
+                   });
       });
   router.Add(
       "GET", "/api/v1/sessions/{sid}/points/{source_index}/provenance",

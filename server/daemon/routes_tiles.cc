@@ -17,6 +17,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdint>
+#include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <functional>
@@ -25,6 +26,7 @@
 #include <mutex>
 
 #include "server/daemon/api_error.h"
+#include "server/daemon/byte_ranges.h"
 #include "server/daemon/compressed.h"
 #include "server/daemon/routes.h"
 
@@ -144,20 +146,21 @@ bool AcceptsGzip(const httplib::Request& req) {
   return req.get_header_value("Accept-Encoding").find("gzip") != std::string::npos;
 }
 
-// Serves a shared buffer without copying it; httplib answers Range requests
-// on a sized provider itself (206 only while res.status is still unset).
-void SendShared(httplib::Response& res, std::shared_ptr<const storage::EncodedNode> node,
-                bool gzip) {
-  res.set_header("Accept-Ranges", "bytes");
-  res.set_content_provider(gzip ? node->gzip.size() : node->body.size(), "application/octet-stream",
-                           [node, gzip](size_t offset, size_t length, httplib::DataSink& sink) {
-                             try {  // an exception in a provider would end the process
-                               const std::string& bytes = gzip ? node->gzip : node->body;
-                               return sink.write(bytes.data() + offset, length);
-                             } catch (...) {
-                               return false;
-                             }
-                           });
+// Serves a shared buffer without copying it.
+void SendShared(const httplib::Request& req, httplib::Response& res,
+                std::shared_ptr<const storage::EncodedNode> node, bool gzip) {
+  SendRanged(req, res, gzip ? node->gzip.size() : node->body.size(), "application/octet-stream",
+             [node, gzip](size_t offset, size_t length, httplib::DataSink& sink) {
+               const std::string& bytes = gzip ? node->gzip : node->body;
+               return sink.write(bytes.data() + offset, length);
+             });
+}
+
+// 8 and 0.5, not 8.000000 and 0.500000.
+std::string ShortNumber(double v) {
+  char buffer[32];
+  std::snprintf(buffer, sizeof(buffer), "%g", v);
+  return buffer;
 }
 
 double NumberParam(const httplib::Request& req, const char* name, double fallback, double lo,
@@ -174,7 +177,7 @@ double NumberParam(const httplib::Request& req, const char* name, double fallbac
   if (end != text.c_str() + text.size() || errno == ERANGE || !std::isfinite(v) || v < lo || v > hi)
     throw ApiError(400, "bad_param",
                    std::string("query parameter '") + name + "' must be a number in [" +
-                       std::to_string(lo) + ", " + std::to_string(hi) + "], got '" + text + "'");
+                       ShortNumber(lo) + ", " + ShortNumber(hi) + "], got '" + text + "'");
   return v;
 }
 
@@ -306,7 +309,7 @@ void AddTileRoutes(Router& router, DaemonContext& ctx) {
                // Where the bytes came from: "file" (built at merge), "encoded"
                // (from the tiles, on this request or an earlier one).
                res.set_header("X-Node-Source", node->from_file ? "file" : "encoded");
-               SendShared(res, node, gzip);
+               SendShared(req, res, node, gzip);
              });
 
   // The Potree 2.0 layout (storage/tile_server.h), for existing Potree
@@ -328,12 +331,10 @@ void AddTileRoutes(Router& router, DaemonContext& ctx) {
                const std::string etag = "\"ph" + server->identity() + "\"";
                if (NotModified(req, res, etag)) return;
                const std::string& bytes = server->Potree().hierarchy;  // lives with the server
-               res.set_header("Accept-Ranges", "bytes");
-               res.set_content_provider(
-                   bytes.size(), "application/octet-stream",
-                   [server, &bytes](size_t offset, size_t length, httplib::DataSink& sink) {
-                     return sink.write(bytes.data() + offset, length);
-                   });
+               SendRanged(req, res, bytes.size(), "application/octet-stream",
+                          [server, &bytes](size_t offset, size_t length, httplib::DataSink& sink) {
+                            return sink.write(bytes.data() + offset, length);
+                          });
              });
   router.Add("GET", "/api/v1/sessions/{sid}/potree/octree.bin",
              [&ctx, servers](const httplib::Request& req, httplib::Response& res,
@@ -343,32 +344,26 @@ void AddTileRoutes(Router& router, DaemonContext& ctx) {
                const auto& offsets = server->Potree().offsets;
                // Colors change while the session processes: no ETag, revalidate.
                res.set_header("Cache-Control", "no-cache");
-               res.set_header("Accept-Ranges", "bytes");
                struct Current {
                  size_t index = SIZE_MAX;
                  std::string bytes;
                };
                auto current = std::make_shared<Current>();
-               res.set_content_provider(
-                   offsets.back(), "application/octet-stream",
-                   [server, &offsets, current, mode](size_t offset, size_t length,
-                                                     httplib::DataSink& sink) {
-                     try {  // an exception in a provider would end the process
-                       const size_t i =
-                           size_t(std::upper_bound(offsets.begin(), offsets.end(), offset) -
-                                  offsets.begin()) -
-                           1;
-                       if (i != current->index) {
-                         current->bytes = server->PotreeNode(i, mode);
-                         current->index = i;
-                       }
-                       const size_t from = offset - offsets[i];
-                       const size_t n = std::min<size_t>(length, current->bytes.size() - from);
-                       return sink.write(current->bytes.data() + from, n);
-                     } catch (...) {
-                       return false;
-                     }
-                   });
+               SendRanged(req, res, offsets.back(), "application/octet-stream",
+                          [server, &offsets, current, mode](size_t offset, size_t length,
+                                                            httplib::DataSink& sink) {
+                            const size_t i =
+                                size_t(std::upper_bound(offsets.begin(), offsets.end(), offset) -
+                                       offsets.begin()) -
+                                1;
+                            if (i != current->index) {
+                              current->bytes = server->PotreeNode(i, mode);
+                              current->index = i;
+                            }
+                            const size_t from = offset - offsets[i];
+                            const size_t n = std::min<size_t>(length, current->bytes.size() - from);
+                            return sink.write(current->bytes.data() + from, n);
+                          });
              });
 
   router.Add("GET", "/api/v1/sessions/{sid}/images/{name}/crop",

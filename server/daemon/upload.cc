@@ -9,13 +9,6 @@
 namespace limner::daemon {
 namespace {
 
-// httplib keeps the connection open after a handler returns, so an unread
-// rest of the body would be parsed as the next request (a keep-alive client
-// would get a junk answer to its next call). Bodies over the limit are
-// therefore read and dropped up to this much more before the 413; only
-// larger ones are cut off.
-constexpr uint64_t kDrainBytes = 256ull << 20;
-
 [[noreturn]] void TooLarge(uint64_t limit) {
   throw ApiError(413, "payload_too_large",
                  "request body exceeds this route's limit of " + std::to_string(limit) + " bytes");

@@ -10,6 +10,13 @@
 
 namespace limner::daemon {
 
+// httplib keeps the connection open after a handler returns, so an unread
+// rest of the body would be parsed as the next request (a keep-alive client
+// would get a junk answer to its next call). Bodies over a route's limit are
+// therefore read and dropped up to this much more before the 413; only
+// larger ones are cut off.
+constexpr uint64_t kDrainBytes = 256ull << 20;
+
 // Content-Length or chunked encoding present (otherwise there is no body).
 bool HasBody(const httplib::Request& req);
 

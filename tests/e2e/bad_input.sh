@@ -16,6 +16,8 @@ expect_failure() {
     fail "$name: colorize succeeded on bad input"
   fi
   for s in "$@"; do grep -qF -- "$s" "$err" || fail "$name: error lacks '$s': $(cat "$err")"; done
+  # The input's file and line, not the source's.
+  grep -qE 'check failed|\.cc:[0-9]' "$err" && fail "$name: error shows internals: $(cat "$err")"
   [ ! -e "$OUT/$name.ply" ] || fail "$name: output written despite the error"
   [ ! -e "$OUT/$name.json" ] || fail "$name: report written despite the error"
   ls "$OUT" | grep -q '\.tmp' && fail "$name: temporary file left behind"
@@ -88,5 +90,53 @@ expect_failure wrong_size_image "$img" "10x10"
 variant no_map
 rm "$OUT/no_map/map.ply"
 expect_failure no_map "map"
+
+# An ascii PCD map with a word where a number belongs: PCL alone would read
+# it as 0.
+variant word_in_pcd
+python3 - "$OUT/word_in_pcd" <<'PY'
+import os, struct, sys
+d = sys.argv[1]
+data = open(f"{d}/map.ply", "rb").read()
+end = data.index(b"end_header\n") + len(b"end_header\n")
+header = data[:end].decode()
+n = int(header.split("element vertex ")[1].split()[0])
+props = [l.split() for l in header.splitlines() if l.startswith("property")]
+assert [p[-1] for p in props[:3]] == ["x", "y", "z"], props
+fmt = "<" + "".join({"float": "f", "double": "d", "uchar": "B", "int": "i", "uint": "I"}[p[1]]
+                    for p in props)
+size = struct.calcsize(fmt)
+rows = [struct.unpack_from(fmt, data, end + i * size)[:3] for i in range(n)]
+lines = [f"{x:.4f} {y:.4f} {z:.4f}" for x, y, z in rows]
+lines[987] = lines[987].rsplit(" ", 1)[0] + " abc"
+with open(f"{d}/map.pcd", "w") as f:
+    f.write(f"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH {n}\n"
+            f"HEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA ascii\n" + "\n".join(lines) + "\n")
+os.remove(f"{d}/map.ply")
+PY
+expect_failure word_in_pcd "map.pcd" "line 998" "point 987" "field 'z'" "'abc'"
+
+# limner eval: a colored map or a report made from another bundle.
+"$L" synth --out "$OUT/other" --seed 6 --points 20000 --images 3 --width 320 --height 256 --quiet
+"$L" colorize "$OUT/base" --out "$OUT/base.ply" --report "$OUT/base.json" --no-refine --quiet
+"$L" colorize "$OUT/other" --out "$OUT/other.ply" --report "$OUT/other.json" --no-refine --quiet
+"$L" eval "$OUT/base" "$OUT/base.ply" --report "$OUT/base.json" >/dev/null ||
+  fail "eval refused a bundle's own colored map"
+if "$L" eval "$OUT/other" "$OUT/base.ply" 2>"$OUT/eval_map.err" >/dev/null; then
+  fail "eval accepted another bundle's colored map"
+fi
+grep -q "not made from this bundle" "$OUT/eval_map.err" || fail "eval: $(cat "$OUT/eval_map.err")"
+if "$L" eval "$OUT/base" "$OUT/base.ply" --report "$OUT/other.json" 2>"$OUT/eval_report.err" \
+    >/dev/null; then
+  fail "eval accepted a report naming images the bundle lacks"
+fi
+grep -q "img_0002.png' is not in the bundle" "$OUT/eval_report.err" ||
+  fail "eval: $(cat "$OUT/eval_report.err")"
+echo "ok: eval refuses another bundle's colored map and report"
+
+# Usage errors exit 2, bad input 1.
+rc=0
+"$L" colorize 2>/dev/null || rc=$?
+check "a usage error exits 2 (got $rc)" "$rc == 2"
 
 echo "ok: every bad input rejected with a clear error"

@@ -10,7 +10,9 @@ echo "s3cret-token" >"$OUT/token"
 PORT=$(free_port)
 URL="http://127.0.0.1:$PORT"
 A="$URL/api/v1"
-start_daemon "$OUT/data" "$PORT" "$OUT/limnerd.log" --threads 2 --token-file "$OUT/token" --max-map-mb 1
+# Equal map and image limits: httplib's own limit must not pre-empt the 413.
+start_daemon "$OUT/data" "$PORT" "$OUT/limnerd.log" --threads 2 --token-file "$OUT/token" \
+  --max-map-mb 1 --max-image-mb 1
 AUTH=(-H "Authorization: Bearer s3cret-token")
 
 # A good session first; its export must survive everything below.
@@ -148,6 +150,68 @@ grep -q "^HTTP/1.1 204" "$OUT/options.txt" || fail "OPTIONS: $(head -1 "$OUT/opt
 grep -qi "^Access-Control-Allow-Origin: \*" "$OUT/options.txt" || fail "no CORS origin header"
 grep -qi "^Access-Control-Allow-Headers:.*Authorization" "$OUT/options.txt" || fail "no CORS headers"
 echo "ok: CORS preflight"
+
+# Ranges on the good session's export: one range 206, a suffix, several
+# (served whole, 200), one past the end 416 with the size; malformed ones 416
+# with a JSON error of their own (not a previous request's id).
+SIZE=$(stat -c %s "$OUT/good_before.ply")
+EX="$A/sessions/$GOOD/export"
+range() { curl -s -D "$OUT/range.h" -o "$OUT/range.b" -w '%{http_code}' -H "Range: $1" "$EX"; }
+[ "$(range bytes=0-9)" = 206 ] && grep -qi "^Content-Range: bytes 0-9/$SIZE" "$OUT/range.h" &&
+  [ "$(stat -c %s "$OUT/range.b")" = 10 ] || fail "Range 0-9: $(cat "$OUT/range.h")"
+[ "$(range bytes=-16)" = 206 ] && cmp -s "$OUT/range.b" <(tail -c 16 "$OUT/good_before.ply") ||
+  fail "suffix Range: $(cat "$OUT/range.h")"
+[ "$(range bytes=0-1,5-9)" = 200 ] && cmp -s "$OUT/range.b" "$OUT/good_before.ply" ||
+  fail "multi-range: $(cat "$OUT/range.h")"
+[ "$(range bytes=$((SIZE + 5))-)" = 416 ] && grep -qi "^Content-Range: bytes \*/$SIZE" "$OUT/range.h" ||
+  fail "Range past the end: $(cat "$OUT/range.h")"
+echo "ok: Range 206 / suffix / several / past the end"
+expect 416 "lies outside" "$SIZE" -- -H "Range: bytes=$((SIZE + 5))-" "$EX"
+expect 416 "malformed Range" "bytes=abc" -- -H "Range: bytes=abc" "$EX"
+expect 416 "malformed Range" -- -H "Range: items=0-5" "$EX"
+rid1=$(curl -s -H "Range: bytes=abc" "$EX" | python3 -c 'import json,sys;print(json.load(sys.stdin)["error"]["request_id"])')
+rid2=$(curl -s -H "Range: bytes=abc" "$EX" | python3 -c 'import json,sys;print(json.load(sys.stdin)["error"]["request_id"])')
+[ -n "$rid1" ] && [ "$rid1" != "$rid2" ] || fail "malformed Range requests share request id $rid1"
+sleep 0.2
+grep "rid=$rid2 " "$OUT/limnerd.log" | grep -q 'route="refused by the HTTP parser" status=416' ||
+  fail "malformed Range logged as: $(grep "rid=$rid2 " "$OUT/limnerd.log")"
+# A JSON answer is never cut by a Range.
+curl -s -H "Range: bytes=0-5" "$A/sessions/$GOOD" | python3 -c 'import json,sys; json.load(sys.stdin)' ||
+  fail "a Range request cut a JSON answer"
+NODE=$(curl -s -o "$OUT/node.bin" -w '%{size_download}' "$A/sessions/$GOOD/tiles/nodes/0-0-0-0.bin")
+[ "$(curl -s -o /dev/null -w '%{http_code}' -H "Range: bytes=$NODE-" "$A/sessions/$GOOD/tiles/nodes/0-0-0-0.bin")" = 416 ] ||
+  fail "node Range past the end not 416"
+echo "ok: Range errors are 416 with their own request id and log line; JSON never cut"
+
+# Methods no route takes: 405 at once (PATCH without a body must not wait for one).
+expect 405 "PATCH" -- -X PATCH --max-time 5 "$A/sessions"
+curl -s -D "$OUT/patch.h" -o /dev/null -X PATCH --max-time 5 -d '{}' "$A/sessions"
+grep -qi "^Allow: .*GET" "$OUT/patch.h" || fail "405 without Allow"
+
+# The bearer scheme is case-insensitive; the token is not.
+curl -sf -H "Authorization: bearer s3cret-token" -X POST "$A/sessions" -d '{"name":"lower"}' \
+  -o "$OUT/lower.json" || fail "lower-case bearer scheme refused"
+expect 401 "wrong" -- -X POST "$A/sessions" -H "Authorization: bearer S3CRET-TOKEN" -d '{}'
+
+# Map uploads racing on one session: each refused (400 bad map / 409 busy),
+# none half-done; the map stays, and the session still processes.
+S2=$(json "$OUT/lower.json" "j['id']")
+curl -sf "${AUTH[@]}" -X PUT --data-binary @"$OUT/base/map.ply" "$A/sessions/$S2/map?format=ply" >/dev/null ||
+  fail "map refused"
+printf 'zz' >"$OUT/zz.ply"
+racers=()
+for i in $(seq 1 24); do
+  curl -s -o /dev/null -w '%{http_code}\n' "${AUTH[@]}" -X PUT --data-binary @"$OUT/zz.ply" \
+    "$A/sessions/$S2/map?format=ply" >>"$OUT/race.txt" &
+  racers+=($!)
+done
+wait "${racers[@]}"  # not the daemon
+check "racing bad map uploads: only 400 / 409 ($(sort "$OUT/race.txt" | uniq -c | tr '\n' ' '))" \
+  "set(open('$OUT/race.txt').read().split()) <= {'400', '409'}"
+[ -f "$OUT/data/sessions/$S2/map.ply" ] || fail "the racing uploads removed the session's map"
+check "the session keeps its map's points" \
+  "$(curl -s "$A/sessions/$S2" | python3 -c 'import json,sys; print(json.load(sys.stdin)["points"])') == 20219"
+curl -sf "${AUTH[@]}" -X DELETE "$A/sessions/$S2" >/dev/null || fail "delete $S2"
 
 # DELETE cancels; the good session and the daemon are untouched.
 curl -sf "${AUTH[@]}" -X DELETE "$B" >/dev/null || fail "delete failed"

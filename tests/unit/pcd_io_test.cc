@@ -362,6 +362,19 @@ TEST(PcdReaderErrors, AsciiShortBodyAndBadLine) {
                         {path, "line 16", "point 4", "3 values", "declares 6"});
 }
 
+TEST(PcdReaderErrors, AsciiValueThatIsNoNumberNamesLineAndField) {
+  TempDir tmp;
+  const std::string path = tmp.Path("word.pcd");
+  std::string content = MakePcd(LidarSpec("ascii", 20));
+  // Point 4 (line 16): its third value, z, becomes a word.
+  size_t at = 0;
+  for (int i = 0; i < 11 + 4; ++i) at = content.find('\n', at) + 1;
+  for (int v = 0; v < 2; ++v) at = content.find(' ', at) + 1;
+  content.replace(at, content.find(' ', at) - at, "abc");
+  WriteFile(path, content);
+  ExpectErrorStartsWith([&] { ReadMap(path); }, {path, "line 16", "point 4", "field 'z'", "'abc'"});
+}
+
 TEST(PcdReaderErrors, NanCoordinateNamesPointAndLocation) {
   TempDir tmp;
   const std::string path = tmp.Path("nan.pcd");
