@@ -318,6 +318,8 @@ IngestResult IngestMap(const std::string& map_path, const std::string& dir,
     }
   });
   uint64_t next_index = 0;
+  const bool tty = options.progress && ::isatty(STDERR_FILENO);
+  auto last_progress = std::chrono::steady_clock::now();
   std::vector<uint32_t> chunk_tiles;
   try {
     PointCloud chunk;
@@ -361,10 +363,18 @@ IngestResult IngestMap(const std::string& map_path, const std::string& dir,
       }
       WriteAll(map_fd, chunk_tiles.data(), n * sizeof(uint32_t), point_tiles_tmp);
       next_index += n;
-      if (options.progress)
-        std::fprintf(stderr, "\ringest: read %llu / %llu points, %zu tiles",
-                     static_cast<unsigned long long>(next_index),
-                     static_cast<unsigned long long>(header.point_count), slots.size());
+      if (options.progress) {
+        // On a terminal one line redrawn; in a log a line every 5 s and the last.
+        const auto now = std::chrono::steady_clock::now();
+        const bool last = next_index == header.point_count;
+        if (tty || last || now - last_progress >= std::chrono::seconds(5)) {
+          last_progress = now;
+          std::fprintf(stderr, "%singest: read %llu / %llu points, %zu tiles%s", tty ? "\r" : "",
+                       static_cast<unsigned long long>(next_index),
+                       static_cast<unsigned long long>(header.point_count), slots.size(),
+                       tty ? "" : "\n");
+        }
+      }
     }
   } catch (...) {
     queue.Abandon();
@@ -374,7 +384,7 @@ IngestResult IngestMap(const std::string& map_path, const std::string& dir,
   }
   producer.join();
   LIMNER_CHECK(::close(map_fd) == 0, point_tiles_tmp << ": close failed");
-  if (options.progress) std::fprintf(stderr, "\n");
+  if (options.progress && tty) std::fprintf(stderr, "\n");
   LIMNER_CHECK(next_index == header.point_count, map_path << ": read " << next_index
                                                           << " points but the header declares "
                                                           << header.point_count);

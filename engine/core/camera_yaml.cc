@@ -194,7 +194,8 @@ Camera ParseRoot(const Context& ctx, const YAML::Node& root, const std::string& 
   if (!model_node.IsScalar() || !ParseModel(model_node.Scalar(), &cam.model))
     LIMNER_THROW(Where(ctx, model_node, root)
                  << ": field 'distortion_model': unknown model " << Describe(model_node)
-                 << " (expected plumb_bob, rational_polynomial or equidistant)");
+                 << " (expected plumb_bob or radtan, rational_polynomial, or equidistant, fisheye "
+                    "or kannala_brandt)");
 
   const std::vector<double> d = ReadMatrix(ctx, root, "distortion_coefficients", 0, 0);
   const YAML::Node d_node = root["distortion_coefficients"];
@@ -219,8 +220,11 @@ Camera ParseRoot(const Context& ctx, const YAML::Node& root, const std::string& 
   if (!ok)
     LIMNER_THROW(Where(ctx, d_data, root)
                  << ": field 'distortion_coefficients.data': distortion_model '"
-                 << DistortionModelName(cam.model) << "' expects " << expected << " numbers, got "
-                 << n);
+                 << model_node.Scalar() << "'"
+                 << (model_node.Scalar() != DistortionModelName(cam.model)
+                         ? std::string(" (") + DistortionModelName(cam.model) + ")"
+                         : std::string())
+                 << " expects " << expected << " numbers, got " << n);
   cam.dist.fill(0.0);
   for (size_t i = 0; i < n; ++i) cam.dist[i] = d[i];
 

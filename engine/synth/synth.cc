@@ -11,6 +11,7 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <iomanip>
 #include <iostream>
 #include <memory>
 #include <mutex>
@@ -199,7 +200,8 @@ SynthSummary WriteSynthBundle(const std::string& out_dir, const SynthOptions& o)
   {
     std::ostringstream msg;
     msg << "LiDAR: " << plan.returns << " points over " << plan.duration
-        << " s of driving, one beam in " << plan.stride << elapsed();
+        << " s of driving, one beam in " << std::fixed << std::setprecision(1) << plan.stride
+        << elapsed();
     progress.Line(msg.str());
   }
   const RigPath rig(o.path_length_m, plan.duration, o.seed);
@@ -352,11 +354,7 @@ SynthSummary WriteSynthBundle(const std::string& out_dir, const SynthOptions& o)
   summary.points = plan.returns;
   summary.images = o.images;
   summary.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  std::ostringstream done;
-  done << "wrote " << summary.points << " points, " << summary.images << " images in "
-       << summary.seconds << " s";
-  progress.Line(done.str());
-  return summary;
+  return summary;  // the caller prints it
 }
 
 }  // namespace limner::synth
