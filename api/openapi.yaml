@@ -320,7 +320,7 @@ paths:
         writes for the same bundle. pcd is binary PCD with fields x y z rgb
         source_index image_id score. las is LAS 1.4 point format 7 (1 mm
         scale, RGB) with source_index (u32), image_id (i32) and score (f32)
-        as Extra Bytes. Range requests are answered with 206.
+        as Extra Bytes. Range requests are answered with 206 (416 past the end).
       parameters:
         - name: format
           in: query
@@ -332,6 +332,8 @@ paths:
           content:
             application/octet-stream:
               schema: {type: string, format: binary}
+        '206': {$ref: '#/components/responses/PartialContent'}
+        '416': {$ref: '#/components/responses/RangeNotSatisfiable'}
         '400': {$ref: '#/components/responses/BadRequest'}
         '404': {$ref: '#/components/responses/NotFound'}
         '409': {$ref: '#/components/responses/Conflict'}
@@ -398,6 +400,8 @@ paths:
           content:
             application/json:
               schema: {$ref: '#/components/schemas/TileHierarchy'}
+        '206': {$ref: '#/components/responses/PartialContent'}
+        '416': {$ref: '#/components/responses/RangeNotSatisfiable'}
         '304': {description: Not modified (If-None-Match matched)}
         '404':
           description: Unknown session, or `no_tile_store` ("session has no tile store yet"), or `no_lod`
@@ -445,6 +449,8 @@ paths:
           content:
             application/octet-stream:
               schema: {type: string, format: binary}
+        '206': {$ref: '#/components/responses/PartialContent'}
+        '416': {$ref: '#/components/responses/RangeNotSatisfiable'}
         '304': {description: Not modified (If-None-Match matched)}
         '400': {$ref: '#/components/responses/BadRequest'}
         '404':
@@ -507,7 +513,8 @@ paths:
           content:
             application/octet-stream:
               schema: {type: string, format: binary}
-        '206': {description: The requested byte range}
+        '206': {$ref: '#/components/responses/PartialContent'}
+        '416': {$ref: '#/components/responses/RangeNotSatisfiable'}
         '304': {description: Not modified (If-None-Match matched)}
         '400': {$ref: '#/components/responses/BadRequest'}
         '404': {$ref: '#/components/responses/NotFound'}
@@ -548,7 +555,8 @@ paths:
           content:
             application/octet-stream:
               schema: {type: string, format: binary}
-        '206': {description: The requested byte range}
+        '206': {$ref: '#/components/responses/PartialContent'}
+        '416': {$ref: '#/components/responses/RangeNotSatisfiable'}
         '304': {description: Not modified (If-None-Match matched)}
         '404': {$ref: '#/components/responses/NotFound'}
   /api/v1/sessions/{sid}/potree/octree.bin:
@@ -573,7 +581,8 @@ paths:
           content:
             application/octet-stream:
               schema: {type: string, format: binary}
-        '206': {description: The requested byte range}
+        '206': {$ref: '#/components/responses/PartialContent'}
+        '416': {$ref: '#/components/responses/RangeNotSatisfiable'}
         '400': {$ref: '#/components/responses/BadRequest'}
         '404': {$ref: '#/components/responses/NotFound'}
   /api/v1/sessions/{sid}/images/{name}/crop:
@@ -695,7 +704,22 @@ components:
         application/json:
           schema: {$ref: '#/components/schemas/Error'}
     Conflict:
-      description: The session's state forbids this now (processing, or no result yet)
+      description: The session's state forbids this now (processing, no result yet, or another map upload or run start under way)
+      content:
+        application/json:
+          schema: {$ref: '#/components/schemas/Error'}
+    PartialContent:
+      description: |
+        The one byte range asked for (`Range: bytes=FIRST-LAST`, `FIRST-` or
+        `-SUFFIX`), with `Content-Range: bytes FIRST-LAST/SIZE`. Several
+        ranges in one request are answered with the whole body and 200.
+      content:
+        application/octet-stream:
+          schema: {type: string, format: binary}
+    RangeNotSatisfiable:
+      description: |
+        The range starts past the end (`Content-Range: bytes */SIZE`) or the
+        Range header is malformed
       content:
         application/json:
           schema: {$ref: '#/components/schemas/Error'}
