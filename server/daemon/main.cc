@@ -59,6 +59,19 @@ std::string DefaultWebDir() {
   return "";
 }
 
+// --web-dir names the built viewer (index.html and assets/). The source
+// folder web/ is taken to mean its build, web/dist; a folder with neither
+// is refused rather than served as a page that says the viewer is missing.
+std::string WebDirFlag(const std::string& dir) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  if (fs::is_regular_file(fs::path(dir) / "index.html", ec)) return dir;
+  if (fs::is_regular_file(fs::path(dir) / "dist" / "index.html", ec)) return dir + "/dist";
+  LIMNER_THROW("--web-dir " << dir
+                            << ": no index.html there (nor in its dist/): build the viewer with "
+                               "`npm run build` in web/ and give web/dist");
+}
+
 double NowSeconds() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
 }
@@ -170,7 +183,7 @@ int Run(const Flags& flags) {
   context.max_image_bytes = flags.max_image_mb << 20;
   context.max_text_bytes = 4 << 20;
   context.max_json_bytes = 1 << 20;
-  context.web_dir = flags.web_dir.empty() ? DefaultWebDir() : flags.web_dir;
+  context.web_dir = flags.web_dir.empty() ? DefaultWebDir() : WebDirFlag(flags.web_dir);
   const size_t active = flags.http_active > 0
                             ? static_cast<size_t>(flags.http_active)
                             : std::max<size_t>(8, 4 * std::thread::hardware_concurrency());

@@ -72,6 +72,8 @@ try {
       `${state.fetched} fetched, ${state.renderedPoints} points, first colored frame at ${results.first_colored_frame_ms} ms`,
   );
   check(state.sid === sid && state.failed === 0, "every node loaded", state);
+  const framed = await page.evaluate(() => window.limnerViewer.boundsInView());
+  check(framed === 1, "the orbit view frames the whole map", framed);
   const merged = await page.evaluate(() => window.limnerViewer.pixelStats());
   await shot("viewer_merged.png");
   results.merged = {
@@ -179,12 +181,12 @@ try {
     `fraction of pixels that changed from the merged colors: ${JSON.stringify(diffs)}`,
   );
   check(
-    diffs.score > 0.02 && diffs.image > 0.02,
+    diffs.score > 0.3 && diffs.image > 0.3, // of the map's pixels; measured 0.92
     "the heat map and source-image modes change the picture",
     diffs,
   );
   check(
-    diffs.mean > 0.001 && diffs.first > 0.001,
+    diffs.mean > 0.003 && diffs.first > 0.003, // measured 0.009-0.010
     "the first and mean modes change the picture",
     diffs,
   );
@@ -192,7 +194,9 @@ try {
   await waitIdle("reliability again");
 
   // 4. Measure between two clicked points.
+  check((await viewer()).marked, "the picked point is marked");
   await page.locator("#provenance-close").click();
+  check(!(await viewer()).marked, "closing the panel removes the pick marker");
   await page.locator("#measure").check();
   const a = await page.evaluate(() => window.limnerViewer.findColoredPoint());
   const b = await page.evaluate(() => window.limnerViewer.findColoredPoint());
@@ -212,6 +216,42 @@ try {
   await shot("viewer_measure.png");
 
   check(errors.length === 0, "no page errors", errors);
+
+  // 5. A stale link: the page says the session is not found and stops
+  // asking (the 404s it logs are expected here, after the check above).
+  const stale = "deadbeefdeadbeef";
+  let asked = 0;
+  page.on("request", (r) => (asked += r.url().includes(stale) ? 1 : 0));
+  await page.goto(`${url}/?session=${stale}`);
+  await page.waitForFunction(
+    () => /not found/.test(document.getElementById("message").textContent),
+    null,
+    { timeout: 20000 },
+  );
+  const before = asked;
+  await page.waitForTimeout(5000);
+  check(asked === before, "a stale session link stops polling", {
+    before,
+    asked,
+  });
+  check(
+    await page.locator("#controls").isHidden(),
+    "a stale session link hides the view controls",
+  );
+  // Back to the session, then Back to the list closes it.
+  await page.goto(`${url}/`);
+  await page.locator(`#sessions li[data-sid="${sid}"]`).click();
+  await page.waitForFunction(() => window.limnerViewer.state.hierarchy, null, {
+    timeout: 60000,
+  });
+  await page.goBack();
+  await page.waitForFunction(() => !window.limnerViewer.state.sid, null, {
+    timeout: 10000,
+  });
+  check(
+    await page.locator("#session-panel").isHidden(),
+    "Back to the list closes the session",
+  );
   writeFileSync(
     join(out, "viewer_results.json"),
     JSON.stringify(results, null, 2) + "\n",

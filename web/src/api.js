@@ -1,5 +1,7 @@
 // The limnerd REST API (api/openapi.yaml), as the viewer uses it.
 const API = '/api/v1';
+// Session ids are hex, but the URL carries whatever the user typed.
+const S = (sid) => encodeURIComponent(sid);
 
 async function json(path) {
   return parse(await fetch(API + path));
@@ -18,9 +20,9 @@ async function parse(res) {
 }
 
 export const listSessions = () => json('/sessions').then((b) => b.sessions);
-export const getSession = (sid) => json(`/sessions/${sid}`);
-export const getJobs = (sid) => json(`/sessions/${sid}/jobs`).then((b) => b.jobs);
-export const getImages = (sid) => json(`/sessions/${sid}/images`).then((b) => b.images);
+export const getSession = (sid) => json(`/sessions/${S(sid)}`);
+export const getJobs = (sid) => json(`/sessions/${S(sid)}/jobs`).then((b) => b.jobs);
+export const getImages = (sid) => json(`/sessions/${S(sid)}/images`).then((b) => b.images);
 // A hierarchy chunk's bytes. `revalidate` (polling while colors change)
 // asks the server with the cached copy's ETag: a 304 costs a few bytes.
 export async function getChunk(sid, key, { revalidate = false } = {}) {
@@ -38,15 +40,15 @@ export async function getChunk(sid, key, { revalidate = false } = {}) {
 }
 
 export function chunkUrl(sid, key) {
-  return `${API}/sessions/${sid}/tiles/hierarchy/${key}.bin`;
+  return `${API}/sessions/${S(sid)}/tiles/hierarchy/${key}.bin`;
 }
-export const getProvenance = (sid, index) => json(`/sessions/${sid}/points/${index}/provenance`);
+export const getProvenance = (sid, index) => json(`/sessions/${S(sid)}/points/${index}/provenance`);
 
 export function nodeUrl(sid, key, mode, version) {
-  return `${API}/sessions/${sid}/tiles/nodes/${key}.bin?mode=${mode}&v=${version}`;
+  return `${API}/sessions/${S(sid)}/tiles/nodes/${key}.bin?mode=${mode}&v=${version}`;
 }
 
 export function cropUrl(sid, image, u, v) {
   const q = `u=${u.toFixed(2)}&v=${v.toFixed(2)}&size=48&zoom=5`;
-  return `${API}/sessions/${sid}/images/${encodeURIComponent(image)}/crop?${q}`;
+  return `${API}/sessions/${S(sid)}/images/${encodeURIComponent(image)}/crop?${q}`;
 }

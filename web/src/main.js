@@ -67,8 +67,23 @@ function resize() {
   edl.setSize(width * ratio, height * ratio);
   camera.aspect = width / height;
   camera.updateProjectionMatrix();
+  // The first view of a map follows the canvas until the user moves it; a
+  // picked point the side panel would push out of view is panned back in.
+  if (state.octree && state.autoFramed) frameView(state.octree.bounds);
+  else if (measurement.marker) keepInView(measurement.marker.geometry.attributes.position);
   requestRender();
 }
+
+function keepInView(attribute) {
+  const p = new THREE.Vector3().fromBufferAttribute(attribute, 0);
+  const ndc = p.clone().project(camera);
+  if (Math.abs(ndc.x) <= 0.9 && Math.abs(ndc.y) <= 0.9 && ndc.z < 1) return;
+  const shift = p.sub(controls.target);
+  controls.target.add(shift);
+  camera.position.add(shift);
+  controls.update();
+}
+controls.addEventListener('start', () => (state.autoFramed = false));
 window.addEventListener('resize', resize);
 // The side panels change the canvas size without a window resize.
 new ResizeObserver(resize).observe(canvas);
@@ -182,6 +197,9 @@ async function openSession(sid) {
   }
   provenance.hide();
   measurement.clear();
+  measurement.unmark();
+  $('message').textContent = '';
+  state.hierarchyTries = 0;
   state.firstColoredFrameMs = -1;
   state.firstFrameMs = -1;
   for (const li of $('sessions').children) li.className = li.dataset.sid === sid ? 'selected' : '';
@@ -198,9 +216,21 @@ async function pollSession() {
   if (!sid) return;
   try {
     // The map does not wait for the session's status: both at once.
+    // Later tries wait until the session has a map (no 404 every poll).
     const opening = !state.octree;
-    const hierarchy = opening ? loadHierarchy(sid) : null;
-    const session = await api.getSession(sid);
+    const early = opening && !state.hierarchyTries++ ? loadHierarchy(sid) : null;
+    let session;
+    try {
+      session = await api.getSession(sid);
+    } catch (error) {
+      if (error.status !== 404 || sid !== state.sid) throw error;
+      // No such session (a stale link): say so and stop asking.
+      $('message').textContent = `${error.message}: pick one from the list`;
+      $('session-panel').hidden = true;
+      $('controls').hidden = true;
+      state.sid = '';
+      return;
+    }
     if (sid !== state.sid) return;
     state.session = session;
     $('session-title').textContent = session.name;
@@ -219,7 +249,9 @@ async function pollSession() {
       if (running.length) $('jobs').textContent += '\n' + running.join('\n');
     }
     // Not refreshed right after it was loaded.
-    if (opening) await hierarchy;
+    if (early) await early;
+    else if (opening && session.map) await loadHierarchy(sid);
+    else if (opening) $('message').textContent = 'no map uploaded yet (PUT map): it appears once it is';
     else await refreshHierarchy(sid);
     refreshSessions();
   } catch (error) {
@@ -245,7 +277,7 @@ async function loadHierarchy(sid) {
     root = decodeChunk(buffer, ROOT_KEY);
   } catch (error) {
     $('message').textContent =
-      error.status === 404 ? `${error.message} (the map appears once it is processed)` : error.message;
+      error.status === 404 ? `${error.message} (the map appears once it is uploaded)` : error.message;
     return;
   }
   if (sid !== state.sid) return;
@@ -282,6 +314,7 @@ async function loadImageViews(sid) {
   }
   const wanted = new URLSearchParams(location.search).get('view');
   if (wanted && state.images.some((im) => im.name === wanted)) viewFromImage(wanted);
+  else if (wanted) $('message').textContent = `?view=${wanted}: no such image in this session`;
 }
 
 function viewFromImage(name) {
@@ -301,6 +334,7 @@ function viewFromImage(name) {
   const box = state.octree.bounds;
   // Orbit about a point ahead on the axis, as far as the map's middle.
   const ahead = Math.max(1, box.getCenter(new THREE.Vector3()).sub(centre).dot(axis));
+  state.autoFramed = false;
   camera.position.copy(centre);
   controls.target.copy(centre).addScaledVector(axis, ahead);
   camera.lookAt(controls.target);
@@ -323,14 +357,21 @@ async function refreshHierarchy(sid) {
   }
 }
 
+// The whole map in view: its bounding sphere fits the narrower of the two
+// fields of view, seen from above and behind.
 function frameView(box) {
   const center = box.getCenter(new THREE.Vector3());
   const size = box.getSize(new THREE.Vector3());
   const radius = Math.max(size.length() / 2, 1);
+  const vertical = THREE.MathUtils.degToRad(camera.fov);
+  const horizontal = 2 * Math.atan(Math.tan(vertical / 2) * camera.aspect);
+  const distance = (radius / Math.sin(Math.min(vertical, horizontal) / 2)) * 1.05;
+  const direction = new THREE.Vector3(-0.35, -0.75, 0.55).normalize();
   controls.target.copy(center);
-  camera.position.set(center.x - radius * 0.35, center.y - radius * 0.75, center.z + radius * 0.55);
+  camera.position.copy(center).addScaledVector(direction, distance);
   camera.lookAt(center);
   controls.update();
+  state.autoFramed = true;
   requestRender();
 }
 
@@ -345,6 +386,12 @@ function setColorMode(mode) {
   shared.displayMode.value =
     mode === 'score' ? DISPLAY_MODES.score : mode === 'image' ? DISPLAY_MODES.image : DISPLAY_MODES.rgb;
   if (state.octree) state.octree.setMode(serverMode(mode));
+  const legend = $('legend');
+  legend.hidden = mode !== 'score' && mode !== 'image';
+  if (mode === 'score')
+    legend.innerHTML = 'score <span class="ramp"></span> 0 → 1 (most reliable); gray: not colored';
+  else if (mode === 'image')
+    legend.textContent = 'a hue per source image; click a point to see which image colored it';
   requestRender();
 }
 $('budget').addEventListener(
@@ -369,7 +416,31 @@ window.addEventListener('popstate', () => {
   if (sid && sid !== state.sid) {
     state.sid = sid;
     openSession(sid);
+  } else if (!sid && state.sid) {
+    closeSession(); // back to the list
   }
+});
+
+function closeSession() {
+  clearTimeout(state.sessionTimer);
+  state.sid = '';
+  state.session = null;
+  if (state.octree) {
+    scene.remove(state.octree.group);
+    state.octree = null;
+  }
+  provenance.hide();
+  measurement.clear();
+  measurement.unmark();
+  $('message').textContent = '';
+  $('session-panel').hidden = true;
+  $('controls').hidden = true;
+  for (const li of $('sessions').children) li.className = '';
+  requestRender();
+}
+$('provenance-close').addEventListener('click', () => {
+  measurement.unmark();
+  requestRender();
 });
 
 // A click (not a drag) picks the nearest drawn point under the cursor.
@@ -420,8 +491,16 @@ function snapshot(name, against) {
   snapshots.set(name, pixels);
   const old = against && snapshots.get(against);
   if (!old || old.length !== pixels.length) return null;
-  let changed = 0;
-  for (let i = 0; i < pixels.length; i += 4)
+  // Of the pixels the map covers in either frame, so that the figure does not
+  // depend on how much of the canvas the map fills.
+  const bg = [0x1b, 0x1d, 0x22];
+  const isBackground = (p, i) =>
+    Math.abs(p[i] - bg[0]) + Math.abs(p[i + 1] - bg[1]) + Math.abs(p[i + 2] - bg[2]) < 6;
+  let changed = 0,
+    covered = 0;
+  for (let i = 0; i < pixels.length; i += 4) {
+    if (isBackground(pixels, i) && isBackground(old, i)) continue;
+    covered++;
     if (
       Math.abs(pixels[i] - old[i]) +
         Math.abs(pixels[i + 1] - old[i + 1]) +
@@ -429,7 +508,8 @@ function snapshot(name, against) {
       12
     )
       changed++;
-  return changed / (pixels.length / 4);
+  }
+  return covered ? changed / covered : 0;
 }
 
 function pixelStats() {
@@ -517,7 +597,21 @@ window.limnerViewer = {
       totalPoints: o ? o.points : 0,
       provenance: provenance.state,
       measurement: measurement.distance,
+      marked: !!measurement.marker,
     };
+  },
+  // The share of the map's bounding-box corners inside the view (1 = all).
+  boundsInView() {
+    const o = state.octree;
+    if (!o) return 0;
+    const { min, max } = o.bounds;
+    let inside = 0;
+    for (let i = 0; i < 8; ++i) {
+      const p = new THREE.Vector3(i & 1 ? max.x : min.x, i & 2 ? max.y : min.y, i & 4 ? max.z : min.z);
+      p.project(camera);
+      inside += Math.abs(p.x) <= 1 && Math.abs(p.y) <= 1 && p.z < 1 ? 1 : 0;
+    }
+    return inside / 8;
   },
   pixelStats,
   snapshot,

@@ -36,11 +36,15 @@ export class Measurement {
   }
 
   mark(hit) {
-    if (this.marker) {
-      this.overlay.remove(this.marker);
-      this.marker.geometry.dispose();
-    }
+    this.unmark();
     this.marker = this.dot(hit.local, 0xff30e0);
+  }
+
+  unmark() {
+    if (!this.marker) return;
+    this.overlay.remove(this.marker);
+    this.marker.geometry.dispose();
+    this.marker = null;
   }
 
   add(hit) {
