@@ -275,7 +275,7 @@ int Run(const Flags& flags) {
   });
   // Statuses httplib produces itself (unknown route, Content-Length over the
   // limit, malformed request) get the JSON error shape too.
-  server.set_error_handler([](const httplib::Request& req, httplib::Response& res) {
+  server.set_error_handler([&router](const httplib::Request& req, httplib::Response& res) {
     // httplib answers some requests before the pre-routing handler runs (a
     // malformed request line or Range header): give those their own id.
     RequestContext& rc = CurrentRequest();
@@ -287,18 +287,28 @@ int Run(const Flags& flags) {
     }
     IgnoreRanges(req);
     if (!res.body.empty()) return;
+    // A path some route serves, asked with another method (httplib answers
+    // 404, or 400 for a method it has no table for): 405 with the methods
+    // that path takes.
+    std::string allowed = router.AllowedMethods(req.path);
+    if (allowed.find("GET") != std::string::npos) allowed.insert(allowed.find("GET") + 3, ", HEAD");
+    if (!allowed.empty() && (res.status == 400 || res.status == 404 || res.status == 405))
+      res.status = 405;
     const std::string& m = req.method;
-    if (m != "GET" && m != "HEAD" && m != "POST" && m != "PUT" && m != "DELETE" && m != "OPTIONS" &&
-        (res.status == 400 || res.status == 404)) {
-      res.status = 405;  // httplib answers a method no route uses with 400
+    const bool known =
+        m == "GET" || m == "HEAD" || m == "POST" || m == "PUT" || m == "DELETE" || m == "OPTIONS";
+    if (!known && (res.status == 400 || res.status == 404)) res.status = 405;
+    if (res.status == 405) {
+      if (allowed.empty()) allowed = "GET, HEAD, POST, PUT, DELETE, OPTIONS";
+      res.set_header("Allow", allowed);
     }
-    if (res.status == 405) res.set_header("Allow", "GET, HEAD, POST, PUT, DELETE, OPTIONS");
     std::string code = "error", message = "request failed";
     if (res.status == 404)
       code = "not_found", message = "no route for " + req.method + " " + req.path;
     if (res.status == 405)
-      code = "method_not_allowed",
-      message = req.method.substr(0, 40) + " is not supported (use GET, POST, PUT or DELETE)";
+      code = "method_not_allowed", message = req.method.substr(0, 40) + " is not allowed on " +
+                                             req.path.substr(0, 200) + " (it takes " + allowed +
+                                             ")";
     if (res.status == 413) code = "payload_too_large", message = "request body exceeds the limit";
     if (res.status == 400) code = "bad_request", message = "malformed request";
     if (res.status == 416)

@@ -71,6 +71,16 @@ void SendError(httplib::Response& res, int status, const std::string& code,
   res.set_content(ErrorJson(code, message, CurrentRequest().id), "application/json");
 }
 
+std::string Router::AllowedMethods(const std::string& path) const {
+  std::string allowed;
+  for (size_t i = 0; i < routes_.size(); ++i) {
+    if (!std::regex_match(path, patterns_[i])) continue;
+    const std::string& m = routes_[i].method;
+    if (allowed.find(m) == std::string::npos) allowed += (allowed.empty() ? "" : ", ") + m;
+  }
+  return allowed.empty() ? allowed : allowed + ", OPTIONS";
+}
+
 void Router::Add(const std::string& method, const std::string& path, RouteHandler handler) {
   routes_.push_back({method, path});
   const std::string route = method + " " + path;
@@ -111,6 +121,7 @@ void Router::Add(const std::string& method, const std::string& path, RouteHandle
     IgnoreRanges(req);
   };
   const std::string pattern = ToRegex(path);
+  patterns_.emplace_back(pattern);
   if (method == "GET") {
     server_->Get(pattern, [run](const httplib::Request& req, httplib::Response& res) {
       run(req, res, nullptr);

@@ -8,6 +8,7 @@
 #include <httplib.h>
 
 #include <functional>
+#include <regex>
 #include <string>
 #include <vector>
 
@@ -36,12 +37,16 @@ class Router {
   void set_gate(RequestGate* gate) { gate_ = gate; }
   void Add(const std::string& method, const std::string& path, RouteHandler handler);
   const std::vector<RouteInfo>& routes() const { return routes_; }
+  // The methods whose routes match `path` ("" when none does): the Allow
+  // header of a 405.
+  std::string AllowedMethods(const std::string& path) const;
 
  private:
   httplib::Server* server_;
   std::string token_;
   RequestGate* gate_ = nullptr;
   std::vector<RouteInfo> routes_;
+  std::vector<std::regex> patterns_;  // one per route
 };
 
 // Per request, on the worker thread that serves it (httplib runs the

@@ -186,7 +186,10 @@ echo "ok: Range errors are 416 with their own request id and log line; JSON neve
 # Methods no route takes: 405 at once (PATCH without a body must not wait for one).
 expect 405 "PATCH" -- -X PATCH --max-time 5 "$A/sessions"
 curl -s -D "$OUT/patch.h" -o /dev/null -X PATCH --max-time 5 -d '{}' "$A/sessions"
-grep -qi "^Allow: .*GET" "$OUT/patch.h" || fail "405 without Allow"
+grep -qi "^Allow: POST, GET, HEAD, OPTIONS" "$OUT/patch.h" || fail "405 Allow: $(cat "$OUT/patch.h")"
+# A served path asked with a method it does not take: 405 naming the ones it does.
+expect 405 "PUT is not allowed" "GET, HEAD, DELETE" -- -X PUT "${AUTH[@]}" -d '{}' "$A/sessions/$GOOD"
+expect 405 "GET, HEAD" -- -X POST "${AUTH[@]}" -d '{}' "$A/sessions/$GOOD/jobs"
 
 # The bearer scheme is case-insensitive; the token is not.
 curl -sf -H "Authorization: bearer s3cret-token" -X POST "$A/sessions" -d '{"name":"lower"}' \
