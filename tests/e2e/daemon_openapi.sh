@@ -37,6 +37,8 @@ start_daemon "$OUT/data" "$PORT" "$OUT/limnerd.log"
 while read -r method path; do
   url="http://127.0.0.1:$PORT$(echo "$path" | sed 's/{sid}/0000000000000000/; s/{name}/cam/; s/{filename}/a.png/; s/{source_index}/0/')"
   curl -s -o "$OUT/resp" -X "$method" "$url" || fail "$method $url: no answer"
-  if grep -q '"no route' "$OUT/resp"; then fail "$method $path is documented but not served"; fi
+  if grep -qE '"no route|method_not_allowed' "$OUT/resp"; then
+    fail "$method $path is documented but not served: $(cat "$OUT/resp")"
+  fi
 done <"$OUT/spec.txt"
 echo "ok: every documented route is served"
