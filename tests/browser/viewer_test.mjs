@@ -175,6 +175,12 @@ try {
       mode,
     );
     await shot(`viewer_${mode}.png`);
+    if (mode === "score") {
+      // The heat map spans the loaded scores' 95th percentile, not 0..1.
+      const legend = await page.locator("#legend").textContent();
+      const top = Number((legend.match(/→ ([0-9.]+)/) || [])[1]);
+      check(top > 0 && top < 1, "the score legend names its scale", legend);
+    }
   }
   results.changed_pixels_vs_reliability = diffs;
   console.log(

@@ -125,6 +125,7 @@ function renderInner() {
   }
   // Nothing to light before the map arrives: a plain clear keeps the
   // eye-dome shader's compile off the path to the first frame.
+  if (state.octree && state.colorMode === 'score') updateScoreScale();
   if (state.edl && state.octree) edl.render(scene, camera);
   else renderer.render(scene, camera);
   updateStats();
@@ -380,6 +381,18 @@ function frameView(box) {
 const serverMode = (mode) => (mode === 'first' || mode === 'mean' ? mode : 'reliability');
 
 $('color-mode').addEventListener('change', (e) => setColorMode(e.target.value));
+// The heat map runs from 0 to the loaded points' 95th-percentile score.
+function updateScoreScale() {
+  const p95 = state.octree ? state.octree.scoreQuantile(0.95) : 0;
+  const top = p95 > 0 ? Math.max(p95, 0.02) : 1;
+  shared.scoreMax.value = top;
+  if (state.scoreLegend === top) return;
+  state.scoreLegend = top;
+  $('legend').innerHTML =
+    `score <span class="ramp"></span> 0 → ${top.toFixed(2)} (95th percentile; above it red); ` +
+    'gray: not colored';
+}
+
 function setColorMode(mode) {
   state.colorMode = mode;
   $('color-mode').value = mode;
@@ -388,8 +401,8 @@ function setColorMode(mode) {
   if (state.octree) state.octree.setMode(serverMode(mode));
   const legend = $('legend');
   legend.hidden = mode !== 'score' && mode !== 'image';
-  if (mode === 'score')
-    legend.innerHTML = 'score <span class="ramp"></span> 0 → 1 (most reliable); gray: not colored';
+  state.scoreLegend = -1;
+  if (mode === 'score') updateScoreScale();
   else if (mode === 'image')
     legend.textContent = 'a hue per source image; click a point to see which image colored it';
   requestRender();

@@ -15,6 +15,9 @@ export function createSharedUniforms() {
     screenScale: { value: 500 }, // pixels per world unit at distance 1
     minPixels: { value: 1.5 },
     maxPixels: { value: 24 },
+    // The heat map spans 0 .. this score (the loaded points' 95th
+    // percentile): scores are products of three decays and rarely near 1.
+    scoreMax: { value: 1 },
   };
 }
 
@@ -22,6 +25,7 @@ const vertexShader = /* glsl */ `
   in float imageId;
   in float score;
   uniform int displayMode;
+  uniform float scoreMax;
   uniform float pointSize;
   uniform float screenScale;
   uniform float minPixels;
@@ -48,7 +52,7 @@ const vertexShader = /* glsl */ `
     gl_PointSize = clamp(px, minPixels, maxPixels);
     bool uncolored = imageId > 65534.5;
     if (displayMode == 1) {
-      vColor = uncolored ? vec3(0.25) : heat(score);
+      vColor = uncolored ? vec3(0.25) : heat(score / scoreMax);
     } else if (displayMode == 2) {
       vColor = uncolored ? color * 0.5 : hue(imageId);
     } else {

@@ -32,6 +32,10 @@ export class PointOctree {
     this.group = new THREE.Group();
     this.group.matrixAutoUpdate = false;
     this.loading = 0;
+    // Scores of the colored points of every node seen once (any mode): the
+    // heat map's scale.
+    this.scoreHistogram = new Float64Array(256);
+    this.scoredNodes = new Set();
     this.loadedPoints = 0;
     this.renderedPoints = 0;
     this.fetched = 0;
@@ -282,7 +286,24 @@ export class PointOctree {
     }
   }
 
+  // The q-quantile of the loaded colored points' scores (0..1), or 0.
+  scoreQuantile(q) {
+    let total = 0;
+    for (const c of this.scoreHistogram) total += c;
+    if (!total) return 0;
+    let sum = 0;
+    for (let b = 0; b < 256; ++b) {
+      sum += this.scoreHistogram[b];
+      if (sum >= q * total) return (b + 1) / 255;
+    }
+    return 1;
+  }
+
   replaceObject(node, data) {
+    if (data.colored && !this.scoredNodes.has(node.key)) {
+      this.scoredNodes.add(node.key);
+      for (let i = 0; i < data.count; ++i) if (data.image[i] !== 65535) this.scoreHistogram[data.score[i]]++;
+    }
     const geometry = new THREE.BufferGeometry();
     geometry.setAttribute('position', new THREE.BufferAttribute(data.position, 3, true));
     geometry.setAttribute('color', new THREE.BufferAttribute(data.rgb, 3, true));
