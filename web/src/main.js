@@ -192,14 +192,7 @@ async function openSession(sid) {
     history.pushState(null, '', `/?session=${encodeURIComponent(sid)}`);
     state.sid = sid;
   }
-  if (state.octree) {
-    scene.remove(state.octree.group);
-    state.octree = null;
-  }
-  provenance.hide();
-  measurement.clear();
-  measurement.unmark();
-  $('message').textContent = '';
+  dropMap();
   state.hierarchyTries = 0;
   state.firstColoredFrameMs = -1;
   state.firstFrameMs = -1;
@@ -434,10 +427,8 @@ window.addEventListener('popstate', () => {
   }
 });
 
-function closeSession() {
-  clearTimeout(state.sessionTimer);
-  state.sid = '';
-  state.session = null;
+// The open session's map, panels and marks go (another session or none).
+function dropMap() {
   if (state.octree) {
     scene.remove(state.octree.group);
     state.octree = null;
@@ -446,6 +437,13 @@ function closeSession() {
   measurement.clear();
   measurement.unmark();
   $('message').textContent = '';
+}
+
+function closeSession() {
+  clearTimeout(state.sessionTimer);
+  state.sid = '';
+  state.session = null;
+  dropMap();
   $('session-panel').hidden = true;
   $('controls').hidden = true;
   for (const li of $('sessions').children) li.className = '';
