@@ -400,12 +400,15 @@ std::vector<std::pair<std::string, std::string>> SessionStore::SessionNames() {
 
 void SessionStore::DeleteSession(const std::string& sid) {
   RequireSession(sid);
+  // Not under a map install: its ingest would re-create the deleted folder.
+  std::unique_lock<std::mutex> lock = LockSessionWrites(sid, "the delete");
   // Jobs go with the catalog rows in one transaction: a worker still running
   // one of them finds its row gone and its output directory removed.
   catalog_->DeleteSession(sid);
   DropData(sid);
+  lock.unlock();
   {
-    std::lock_guard<std::mutex> lock(write_locks_mutex_);
+    std::lock_guard<std::mutex> locks(write_locks_mutex_);
     write_locks_.erase(sid);
   }
   std::error_code ec;

@@ -79,7 +79,7 @@ void RunUpload(const UploadArgs& args) {
   std::fprintf(stderr, "upload: session %s\n", sid.c_str());
   try {
     UploadInto(api, sid, args, bundle);
-  } catch (const Error& e) {
+  } catch (const std::exception&) {
     // A half-uploaded session is of no use to anyone: remove it, best effort.
     try {
       api.Delete("/api/v1/sessions/" + sid);
@@ -228,9 +228,12 @@ void AddClientCommands(CLI::App& app) {
       // CLI11 would wrap "-5" around to 2^64 - 5.
       ->check(CLI::Validator(
           [](std::string& text) {
-            return !text.empty() && text.find_first_not_of("0123456789") == std::string::npos
-                       ? std::string()
-                       : "must be a non-negative integer, got '" + text + "'";
+            // Digits only, and within uint64 (CLI11 would saturate a larger one).
+            const bool digits = !text.empty() && text.size() <= 20 &&
+                                text.find_first_not_of("0123456789") == std::string::npos &&
+                                (text.size() < 20 || text <= "18446744073709551615");
+            return digits ? std::string()
+                          : "must be a non-negative integer below 2^64, got '" + text + "'";
           },
           "INDEX"));
   AddServerOptions(cmd, &pv->server);

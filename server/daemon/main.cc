@@ -145,6 +145,60 @@ void WidenListenBacklog(socket_t sock, int port, int backlog) {
             "may be dropped");
 }
 
+// The JSON error body of a status httplib produced itself (unknown route,
+// Content-Length over the limit, a malformed request or Range).
+void AnswerError(const Router& router, const httplib::Request& req, httplib::Response& res) {
+  // httplib answers some requests before the pre-routing handler runs (a
+  // malformed request line or Range header): give those their own id.
+  RequestContext& rc = CurrentRequest();
+  if (rc.id.empty()) {
+    rc.id = NewRequestId();
+    rc.route = "refused by the HTTP parser";
+    rc.start = NowSeconds();
+    res.set_header("X-Request-Id", rc.id);
+  }
+  IgnoreRanges(req);
+  if (!res.body.empty()) return;
+  // A path some route serves, asked with a method it does not take: 405
+  // with the methods it does. A malformed request stays 400.
+  std::string allowed = router.AllowedMethods(req.path);
+  if (allowed.find("GET") != std::string::npos) allowed.insert(allowed.find("GET") + 3, ", HEAD");
+  const std::string& m = req.method;
+  const bool takes = (", " + allowed + ",").find(", " + m + ",") != std::string::npos;
+  const bool known =
+      m == "GET" || m == "HEAD" || m == "POST" || m == "PUT" || m == "DELETE" || m == "OPTIONS";
+  if (!allowed.empty() && !takes && (res.status == 404 || (res.status == 400 && !known)))
+    res.status = 405;
+  if (res.status == 405) res.set_header("Allow", allowed);
+  std::string code = "error", message = "request failed";
+  if (res.status == 404)
+    code = "not_found", message = "no route for " + m.substr(0, 40) + " " + req.path.substr(0, 300);
+  if (res.status == 405)
+    code = "method_not_allowed", message = m.substr(0, 40) + " is not allowed on " +
+                                           req.path.substr(0, 300) + " (it takes " + allowed + ")";
+  if (res.status == 413) code = "payload_too_large", message = "request body exceeds the limit";
+  if (res.status == 400) code = "bad_request", message = "malformed request";
+  if (res.status == 416)
+    code = "range_not_satisfiable",
+    message = "malformed Range header '" + req.get_header_value("Range").substr(0, 200) +
+              "' (expected bytes=FIRST-LAST, bytes=FIRST- or bytes=-SUFFIX)";
+  res.set_content(ErrorJson(code, message, rc.id), "application/json");
+}
+
+// The access log line and the request metrics.
+void LogRequest(Metrics& metrics, const httplib::Request& req, const httplib::Response& res) {
+  RequestContext& rc = CurrentRequest();
+  if (rc.id.empty()) rc.id = NewRequestId(), rc.route = "refused by the HTTP parser";
+  const double seconds = rc.start > 0 ? NowSeconds() - rc.start : 0;
+  metrics.RecordRequest(rc.route, req.method, res.status, seconds);
+  char line[1024];
+  std::snprintf(line, sizeof(line),
+                "rid=%s remote=%s method=%s path=\"%s\" route=\"%s\" status=%d ms=%.1f",
+                rc.id.c_str(), req.remote_addr.c_str(), req.method.c_str(),
+                req.path.substr(0, 300).c_str(), rc.route.c_str(), res.status, seconds * 1000);
+  LogLine(Timestamp() + " " + line);
+}
+
 void AddAllRoutes(Router& router, DaemonContext& context) {
   AddSessionRoutes(router, context);
   AddUploadRoutes(router, context);
@@ -190,6 +244,7 @@ int Run(const Flags& flags) {
   RequestGate gate(active);
   router.set_gate(&gate);
   AddAllRoutes(router, context);
+  router.AddFallbacks();
 
   // One worker per open connection (see ElasticThreadPool for why a fixed
   // pool starves under keep-alive clients). httplib creates the queue inside
@@ -253,13 +308,6 @@ int Run(const Flags& flags) {
        "Content-Range, Content-Length, Accept-Ranges, X-Request-Id"},
       {"Access-Control-Max-Age", "600"},
   });
-  // No route takes PATCH. Registered so that httplib does not first read a
-  // length-less PATCH body until the read timeout: answered 405 at once.
-  server.Patch(".*", [](const httplib::Request& req, httplib::Response& res,
-                        const httplib::ContentReader& reader) {
-    if (HasBody(req)) DrainBody(reader);
-    res.status = 405;
-  });
   server.set_pre_routing_handler([](const httplib::Request& req, httplib::Response& res) {
     RequestContext& rc = CurrentRequest();
     rc.id = NewRequestId();
@@ -276,46 +324,12 @@ int Run(const Flags& flags) {
   // Statuses httplib produces itself (unknown route, Content-Length over the
   // limit, malformed request) get the JSON error shape too.
   server.set_error_handler([&router](const httplib::Request& req, httplib::Response& res) {
-    // httplib answers some requests before the pre-routing handler runs (a
-    // malformed request line or Range header): give those their own id.
-    RequestContext& rc = CurrentRequest();
-    if (rc.id.empty()) {
-      rc.id = NewRequestId();
-      rc.route = "refused by the HTTP parser";
-      rc.start = NowSeconds();
-      res.set_header("X-Request-Id", rc.id);
+    try {
+      AnswerError(router, req, res);
+    } catch (...) {  // a throw here would end the process
+      res.set_content(R"({"error":{"code":"error","message":"request failed"}})",
+                      "application/json");
     }
-    IgnoreRanges(req);
-    if (!res.body.empty()) return;
-    // A path some route serves, asked with another method (httplib answers
-    // 404, or 400 for a method it has no table for): 405 with the methods
-    // that path takes.
-    std::string allowed = router.AllowedMethods(req.path);
-    if (allowed.find("GET") != std::string::npos) allowed.insert(allowed.find("GET") + 3, ", HEAD");
-    if (!allowed.empty() && (res.status == 400 || res.status == 404 || res.status == 405))
-      res.status = 405;
-    const std::string& m = req.method;
-    const bool known =
-        m == "GET" || m == "HEAD" || m == "POST" || m == "PUT" || m == "DELETE" || m == "OPTIONS";
-    if (!known && (res.status == 400 || res.status == 404)) res.status = 405;
-    if (res.status == 405) {
-      if (allowed.empty()) allowed = "GET, HEAD, POST, PUT, DELETE, OPTIONS";
-      res.set_header("Allow", allowed);
-    }
-    std::string code = "error", message = "request failed";
-    if (res.status == 404)
-      code = "not_found", message = "no route for " + req.method + " " + req.path;
-    if (res.status == 405)
-      code = "method_not_allowed", message = req.method.substr(0, 40) + " is not allowed on " +
-                                             req.path.substr(0, 200) + " (it takes " + allowed +
-                                             ")";
-    if (res.status == 413) code = "payload_too_large", message = "request body exceeds the limit";
-    if (res.status == 400) code = "bad_request", message = "malformed request";
-    if (res.status == 416)
-      code = "range_not_satisfiable",
-      message = "malformed Range header '" + req.get_header_value("Range").substr(0, 200) +
-                "' (expected bytes=FIRST-LAST, bytes=FIRST- or bytes=-SUFFIX)";
-    res.set_content(ErrorJson(code, message, CurrentRequest().id), "application/json");
   });
   server.set_exception_handler([](const httplib::Request&, httplib::Response& res,
                                   std::exception_ptr ep) {
@@ -331,17 +345,11 @@ int Run(const Flags& flags) {
                     "application/json");
   });
   server.set_logger([&metrics](const httplib::Request& req, const httplib::Response& res) {
-    RequestContext& rc = CurrentRequest();
-    if (rc.id.empty()) rc.id = NewRequestId(), rc.route = "refused by the HTTP parser";
-    const double seconds = rc.start > 0 ? NowSeconds() - rc.start : 0;
-    metrics.RecordRequest(rc.route, req.method, res.status, seconds);
-    char line[1024];
-    std::snprintf(line, sizeof(line),
-                  "rid=%s remote=%s method=%s path=\"%s\" route=\"%s\" status=%d ms=%.1f",
-                  rc.id.c_str(), req.remote_addr.c_str(), req.method.c_str(),
-                  req.path.substr(0, 300).c_str(), rc.route.c_str(), res.status, seconds * 1000);
-    LogLine(Timestamp() + " " + line);
-    rc = RequestContext();  // the thread's next request starts clean
+    try {
+      LogRequest(metrics, req, res);
+    } catch (...) {
+    }
+    CurrentRequest() = RequestContext();  // the thread's next request starts clean
   });
 
   if (port == 0) {

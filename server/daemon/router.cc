@@ -47,7 +47,9 @@ std::string ErrorJson(const std::string& code, const std::string& message,
                       const std::string& request_id) {
   nlohmann::json j = {{"error", {{"code", code}, {"message", message}}}};
   if (!request_id.empty()) j["error"]["request_id"] = request_id;
-  return j.dump();
+  // Messages quote what the client sent (a path, a header): bytes that are
+  // not UTF-8 are replaced, never thrown on (a throw here ends the process).
+  return j.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
 }
 
 std::string ClientMessage(const std::string& what) { return storage::UserMessage(what); }
@@ -69,6 +71,22 @@ void SendError(httplib::Response& res, int status, const std::string& code,
                const std::string& message) {
   res.status = status;
   res.set_content(ErrorJson(code, message, CurrentRequest().id), "application/json");
+}
+
+void Router::AddFallbacks() {
+  // After every route: a body-carrying request no route took is answered at
+  // once (404, or 405 when another method serves the path) after its body is
+  // drained, instead of httplib reading a length-less body until the read
+  // timeout or a large one into memory.
+  const auto fallback = [](const httplib::Request& req, httplib::Response& res,
+                           const httplib::ContentReader& reader) {
+    if (HasBody(req)) DrainBody(reader);
+    res.status = 404;  // the error handler turns it into 405 where a path is served
+  };
+  server_->Post(".*", fallback);
+  server_->Put(".*", fallback);
+  server_->Patch(".*", fallback);
+  server_->Delete(".*", fallback);
 }
 
 std::string Router::AllowedMethods(const std::string& path) const {
@@ -126,11 +144,7 @@ void Router::Add(const std::string& method, const std::string& path, RouteHandle
     server_->Get(pattern, [run](const httplib::Request& req, httplib::Response& res) {
       run(req, res, nullptr);
     });
-  } else if (method == "DELETE") {
-    server_->Delete(pattern, [run](const httplib::Request& req, httplib::Response& res) {
-      run(req, res, nullptr);
-    });
-  } else if (method == "POST" || method == "PUT") {
+  } else if (method == "POST" || method == "PUT" || method == "DELETE") {
     auto with_body = [run](const httplib::Request& req, httplib::Response& res,
                            const httplib::ContentReader& reader) {
       bool consumed = false;
@@ -147,10 +161,14 @@ void Router::Add(const std::string& method, const std::string& path, RouteHandle
       // Refused before reading (401, 404, 409, bad query): drop the body.
       if (!consumed && HasBody(req)) DrainBody(reader);
     };
+    // DELETE too: httplib reads a DELETE body whole into memory before
+    // routing unless a content-reader handler takes it.
     if (method == "POST")
       server_->Post(pattern, with_body);
-    else
+    else if (method == "PUT")
       server_->Put(pattern, with_body);
+    else
+      server_->Delete(pattern, with_body);
   } else {
     LIMNER_THROW("router: unsupported method " << method);
   }

@@ -36,6 +36,8 @@ class Router {
   // not: a slow client sending a map would hold a slot for minutes).
   void set_gate(RequestGate* gate) { gate_ = gate; }
   void Add(const std::string& method, const std::string& path, RouteHandler handler);
+  // Catch-alls for POST, PUT, PATCH and DELETE: call once, after every Add.
+  void AddFallbacks();
   const std::vector<RouteInfo>& routes() const { return routes_; }
   // The methods whose routes match `path` ("" when none does): the Allow
   // header of a 405.

@@ -187,6 +187,27 @@ echo "ok: Range errors are 416 with their own request id and log line; JSON neve
 expect 405 "PATCH" -- -X PATCH --max-time 5 "$A/sessions"
 curl -s -D "$OUT/patch.h" -o /dev/null -X PATCH --max-time 5 -d '{}' "$A/sessions"
 grep -qi "^Allow: POST, GET, HEAD, OPTIONS" "$OUT/patch.h" || fail "405 Allow: $(cat "$OUT/patch.h")"
+# Unmatched PATCH: 404. A POST without a length where no route takes POST:
+# answered at once, not after the read timeout.
+expect 404 "no route" -- -X PATCH --max-time 5 "$A/nope"
+code=$(curl -s -o /dev/null -w '%{http_code}' --max-time 5 -X POST "${AUTH[@]}" "$A/sessions/$GOOD")
+[ "$code" = 405 ] || fail "POST to a GET/DELETE path: $code"
+# A malformed request on a served path stays 400 (not 405).
+expect 400 "malformed" -- "$A/sessions?a=1?b=2"
+# Bytes that are not UTF-8, in a header or a path, quoted in the error
+# message: the daemon must answer (they used to abort it).
+code=$(curl -s -o /dev/null -w '%{http_code}' -H $'Range: bytes=\xff' "$URL/healthz")
+[ "$code" = 416 ] || fail "Range with a non-UTF-8 byte: $code"
+code=$(curl -s -o /dev/null -w '%{http_code}' "$URL/%ff")
+[ "$code" = 404 ] || fail "non-UTF-8 path: $code"
+# /api/v1/sessions/ + 282 letters puts the two bytes of the é at 299-300,
+# across the 300-byte cut the message makes.
+long="$A/sessions/$(printf 'a%.0s' $(seq 1 282))%C3%A9/process"
+code=$(curl -s -o /dev/null -w '%{http_code}' "$long")
+[ "$code" = 405 ] || fail "a path cut inside a UTF-8 character: $code"
+kill -0 "$DAEMON_PID" || fail "limnerd died on non-UTF-8 input"
+curl -sf "$URL/healthz" >/dev/null || fail "healthz after non-UTF-8 input"
+echo "ok: non-UTF-8 header and paths answered; the daemon stays up"
 # A served path asked with a method it does not take: 405 naming the ones it does.
 expect 405 "PUT is not allowed" "GET, HEAD, DELETE" -- -X PUT "${AUTH[@]}" -d '{}' "$A/sessions/$GOOD"
 expect 405 "GET, HEAD" -- -X POST "${AUTH[@]}" -d '{}' "$A/sessions/$GOOD/jobs"

@@ -218,11 +218,10 @@ async function pollSession() {
       session = await api.getSession(sid);
     } catch (error) {
       if (error.status !== 404 || sid !== state.sid) throw error;
-      // No such session (a stale link): say so and stop asking.
+      // No such session (a stale link, or deleted while open): say so, drop
+      // its map and stop asking.
+      closeSession();
       $('message').textContent = `${error.message}: pick one from the list`;
-      $('session-panel').hidden = true;
-      $('controls').hidden = true;
-      state.sid = '';
       return;
     }
     if (sid !== state.sid) return;
@@ -270,6 +269,7 @@ async function loadHierarchy(sid) {
     rootBytes = buffer.byteLength;
     root = decodeChunk(buffer, ROOT_KEY);
   } catch (error) {
+    if (sid !== state.sid) return; // another session, or none, by now
     $('message').textContent =
       error.status === 404 ? `${error.message} (the map appears once it is uploaded)` : error.message;
     return;

@@ -294,7 +294,7 @@ export class PointOctree {
     let sum = 0;
     for (let b = 0; b < 256; ++b) {
       sum += this.scoreHistogram[b];
-      if (sum >= q * total) return (b + 1) / 255;
+      if (sum >= q * total) return Math.min(1, (b + 1) / 255);
     }
     return 1;
   }
