@@ -13,6 +13,7 @@
 #include "engine/core/rigid3.h"
 #include "engine/image_view.h"
 #include "engine/scene.h"
+#include "tests/unit/street_camera.h"
 
 namespace limner::test {
 
@@ -76,16 +77,9 @@ inline std::vector<Eigen::Vector2d> PoleCentres() {
 inline RenderedStreet MakeRenderedStreet(const StreetOptions& o = StreetOptions()) {
   using namespace street_internal;
   RenderedStreet s;
-  s.camera.width = 800;
-  s.camera.height = 600;
-  s.camera.fx = s.camera.fy = 1000;
-  s.camera.cx = 400;
-  s.camera.cy = 300;
-  s.camera.Finalize();
-  Eigen::Matrix3d level;  // columns: the camera's x (right), y (down), z (forward) in the world
-  level << 0, 0, 1, -1, 0, 0, 0, -1, 0;
+  s.camera = CentredPinhole(800, 600, 1000);
   const double k = M_PI / 180;
-  const Eigen::Quaterniond q(Eigen::Quaterniond(level) *
+  const Eigen::Quaterniond q(LevelForwardRotation() *
                              Eigen::AngleAxisd(o.roll_deg * k, Eigen::Vector3d::UnitZ()) *
                              Eigen::AngleAxisd(o.pitch_deg * k, Eigen::Vector3d::UnitX()));
   s.world_from_camera = Rigid3d(q, Eigen::Vector3d(0, 0, kHeight));

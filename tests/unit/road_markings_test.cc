@@ -13,6 +13,7 @@
 
 #include "tests/unit/expect_error.h"
 #include "tests/unit/rendered_street.h"
+#include "tests/unit/street_camera.h"
 
 namespace limner {
 namespace {
@@ -37,15 +38,8 @@ struct Road {
 
 Road MakeRoad() {
   Road r;
-  r.camera.width = 640;
-  r.camera.height = 480;
-  r.camera.fx = r.camera.fy = 1000;
-  r.camera.cx = 320;
-  r.camera.cy = 240;
-  r.camera.Finalize();
-  Eigen::Matrix3d R;  // columns: the camera's x (right), y (down), z (forward) in the world
-  R << 0, 0, 1, -1, 0, 0, 0, -1, 0;
-  r.world_from_camera = Rigid3d(Eigen::Quaterniond(R), Eigen::Vector3d(0, 0, kHeight));
+  r.camera = CentredPinhole(640, 480, 1000);
+  r.world_from_camera = Rigid3d(LevelForwardRotation(), Eigen::Vector3d(0, 0, kHeight));
   auto add = [&](const Eigen::Vector3d& p, const Eigen::Vector3f& n, float intensity) {
     AddScenePoint(&r.scene, p, n, intensity);
   };
@@ -64,8 +58,9 @@ Road MakeRoad() {
   r.pixels.assign(static_cast<size_t>(r.camera.width) * r.camera.height * 3, 150);
   for (int v = 0; v < r.camera.height; ++v)
     for (int u = 0; u < r.camera.width; ++u) {
-      const Eigen::Vector3d d = R * Eigen::Vector3d((u - r.camera.cx) / r.camera.fx,
-                                                    (v - r.camera.cy) / r.camera.fy, 1.0);
+      const Eigen::Vector3d d =
+          r.world_from_camera.rotation *
+          Eigen::Vector3d((u - r.camera.cx) / r.camera.fx, (v - r.camera.cy) / r.camera.fy, 1.0);
       if (d.z() >= -1e-6) continue;
       const double t = kHeight / -d.z();
       const Eigen::Vector3d hit = r.world_from_camera.translation + t * d;
