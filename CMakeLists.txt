@@ -38,15 +38,43 @@ pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 
 add_compile_options(-Wall -Wextra -Wno-unused-parameter)
 
-# Layering, enforced by the link graph:
-#   limner_server -> limner_storage -> limner_engine -> limner_core
-add_subdirectory(engine/core)
-add_subdirectory(engine)
-add_subdirectory(storage)
-add_subdirectory(server)
-
 option(LIMNER_BUILD_TESTS "Build unit tests and benchmarks" ON)
 if(LIMNER_BUILD_TESTS)
   enable_testing()
+  find_package(GTest REQUIRED)
+  include(GoogleTest)
+endif()
+
+# limner_add_tests(NAME SOURCES a_test.cc ... LIBS lib ...): the unit tests
+# of one library, beside its sources, in a binary that links that library
+# (plus, where a test needs generated data, the synthetic rig) and the
+# header-only helpers in tests/support.
+function(limner_add_tests name)
+  if(NOT LIMNER_BUILD_TESTS)
+    return()
+  endif()
+  cmake_parse_arguments(T "" "" "SOURCES;LIBS" ${ARGN})
+  add_executable(${name} ${T_SOURCES})
+  target_link_libraries(${name} PRIVATE ${T_LIBS} ${OpenCV_LIBS} GTest::gtest_main)
+  target_include_directories(${name} SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+  target_compile_definitions(${name} PRIVATE
+    LIMNER_TEST_DATA_DIR="${PROJECT_SOURCE_DIR}/tests/data" LIMNER_TEST_HAVE_CALIB3D=1)
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
+endfunction()
+
+# Layering, enforced by the link graph (each arrow: "links, may include"):
+#   server/{cli,daemon} -> service -> storage/viewer -> storage
+#     -> engine/pipeline -> engine/align -> engine/color -> engine/core
+#   engine/pipeline -> engine/io -> engine/core;  engine/synth -> engine/pipeline
+add_subdirectory(engine/core)
+add_subdirectory(engine/io)
+add_subdirectory(engine/color)
+add_subdirectory(engine/align)
+add_subdirectory(engine/pipeline)
+add_subdirectory(engine/synth)
+add_subdirectory(storage)
+add_subdirectory(service)
+add_subdirectory(server)
+if(LIMNER_BUILD_TESTS)
   add_subdirectory(tests)
 endif()

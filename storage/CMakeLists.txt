@@ -1,7 +1,15 @@
-# limner_storage: the session store (SQLite catalog and job queue, session
-# directories); the tile store (OpenVDB index) arrives with the out-of-core issue.
-file(GLOB LIMNER_STORAGE_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cc)
-add_library(limner_storage STATIC ${LIMNER_STORAGE_SOURCES})
+# limner_storage: the out-of-core tile store. Tiles (OpenVDB point grids),
+# the store's SQLite catalog, tile cache, spatial index, LOD nodes, ingest,
+# normals with halo, candidate blocks and spills.
+add_library(limner_storage STATIC
+  candidate_spill.cc candidate_store.cc errors.cc ingest.cc lod.cc process_memory.cc
+  spatial_index.cc sqlite_db.cc store_nearest.cc tile_cache.cc tile_catalog.cc tile_normals.cc
+  tile_store.cc)
 target_link_libraries(limner_storage
-  PUBLIC limner_engine
+  PUBLIC limner_pipeline
   PRIVATE SQLite::SQLite3 OpenVDB::openvdb nlohmann_json::nlohmann_json)
+
+limner_add_tests(limner_storage_tests
+  SOURCES candidate_store_test.cc tile_store_test.cc LIBS limner_storage)
+
+add_subdirectory(viewer)

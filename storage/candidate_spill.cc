@@ -3,7 +3,7 @@
 #include <algorithm>
 #include <cstring>
 
-#include "engine/report.h"
+#include "engine/pipeline/report.h"
 #include "storage/errors.h"
 
 namespace limner::storage {

@@ -21,9 +21,9 @@
 #include <string>
 #include <vector>
 
-#include "engine/candidate.h"
-#include "engine/core/atomic_file.h"
-#include "engine/pipeline.h"
+#include "engine/color/candidate.h"
+#include "engine/io/atomic_file.h"
+#include "engine/pipeline/pipeline.h"
 
 namespace limner::storage {
 

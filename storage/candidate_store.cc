@@ -11,9 +11,9 @@
 #include <fstream>
 #include <iterator>
 
-#include "engine/core/atomic_file.h"
 #include "engine/core/check.h"
-#include "engine/parallel.h"
+#include "engine/core/parallel.h"
+#include "engine/io/atomic_file.h"
 #include "storage/tile_cache.h"
 #include "storage/tile_store.h"
 

@@ -21,9 +21,9 @@
 #include <string>
 #include <vector>
 
-#include "engine/candidate.h"
+#include "engine/color/candidate.h"
+#include "engine/color/merge.h"
 #include "engine/core/point_cloud.h"
-#include "engine/merge.h"
 
 namespace limner::storage {
 

@@ -16,8 +16,8 @@
 #include <unordered_map>
 
 #include "engine/core/check.h"
-#include "engine/core/point_reader.h"
-#include "engine/parallel.h"
+#include "engine/core/parallel.h"
+#include "engine/io/point_reader.h"
 #include "storage/spatial_index.h"
 #include "storage/tile_catalog.h"
 #include "storage/tile_store.h"

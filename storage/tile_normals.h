@@ -8,7 +8,7 @@
 #include <cstdint>
 #include <string>
 
-#include "engine/surface_geometry.h"
+#include "engine/color/surface_geometry.h"
 
 namespace limner::storage {
 

@@ -6,7 +6,7 @@
 
 #include <vector>
 
-#include "engine/image_view.h"
+#include "engine/core/image_view.h"
 
 namespace limner {
 

@@ -19,8 +19,8 @@
 #include <vector>
 
 #include "engine/core/camera.h"
+#include "engine/core/image_view.h"
 #include "engine/core/rigid3.h"
-#include "engine/image_view.h"
 
 namespace limner {
 

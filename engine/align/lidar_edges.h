@@ -13,8 +13,8 @@
 #include <cstdint>
 #include <vector>
 
+#include "engine/color/scene.h"
 #include "engine/core/camera.h"
-#include "engine/scene.h"
 
 namespace limner {
 

@@ -12,9 +12,9 @@
 #include <cstdint>
 #include <vector>
 
+#include "engine/color/scene.h"
 #include "engine/core/camera.h"
-#include "engine/image_view.h"
-#include "engine/scene.h"
+#include "engine/core/image_view.h"
 
 namespace limner {
 

@@ -23,10 +23,10 @@
 
 #include "engine/align/road_markings.h"
 #include "engine/align/vertical_structure.h"
+#include "engine/color/scene.h"
 #include "engine/core/camera.h"
+#include "engine/core/image_view.h"
 #include "engine/core/rigid3.h"
-#include "engine/image_view.h"
-#include "engine/scene.h"
 
 namespace limner {
 

@@ -8,10 +8,10 @@
 #include <string>
 #include <vector>
 
-#include "engine/core/atomic_file.h"
 #include "engine/core/camera.h"
 #include "engine/core/point_cloud.h"
 #include "engine/core/rigid3.h"
+#include "engine/io/atomic_file.h"
 #include "engine/synth/synth_scene.h"
 
 namespace limner::synth {

@@ -20,11 +20,11 @@
 #include <sstream>
 #include <vector>
 
-#include "engine/core/atomic_file.h"
-#include "engine/core/camera_yaml.h"
 #include "engine/core/check.h"
-#include "engine/core/ply_io.h"
-#include "engine/core/pose_io.h"
+#include "engine/io/atomic_file.h"
+#include "engine/io/camera_yaml.h"
+#include "engine/io/ply_io.h"
+#include "engine/io/pose_io.h"
 #include "engine/synth/camera_render.h"
 #include "engine/synth/ground_truth.h"
 #include "engine/synth/lidar_sim.h"

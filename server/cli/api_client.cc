@@ -6,8 +6,8 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 
-#include "engine/core/atomic_file.h"
 #include "engine/core/check.h"
+#include "engine/io/atomic_file.h"
 
 namespace limner::cli {
 namespace {

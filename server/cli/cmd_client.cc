@@ -11,8 +11,8 @@
 #include <sstream>
 #include <thread>
 
-#include "engine/core/bundle.h"
 #include "engine/core/check.h"
+#include "engine/io/bundle.h"
 #include "server/cli/api_client.h"
 #include "server/cli/commands.h"
 

@@ -20,17 +20,17 @@
 #include <mutex>
 #include <sstream>
 
-#include "engine/core/bundle.h"
 #include "engine/core/check.h"
-#include "engine/core/ply_io.h"
-#include "engine/core/point_reader.h"
-#include "engine/parallel.h"
-#include "engine/pipeline.h"
-#include "engine/report.h"
+#include "engine/core/parallel.h"
+#include "engine/io/bundle.h"
+#include "engine/io/ply_io.h"
+#include "engine/io/point_reader.h"
+#include "engine/pipeline/pipeline.h"
+#include "engine/pipeline/report.h"
 #include "server/cli/commands.h"
+#include "service/coloring_session.h"
+#include "service/joint_stage_store.h"
 #include "storage/candidate_spill.h"
-#include "storage/coloring_session.h"
-#include "storage/joint_stage_store.h"
 
 namespace limner::cli {
 namespace {

@@ -3,7 +3,7 @@
 #include <cstdio>
 #include <memory>
 
-#include "engine/eval.h"
+#include "engine/synth/eval.h"
 #include "server/cli/commands.h"
 
 namespace limner::cli {

@@ -24,8 +24,8 @@
 #include "server/daemon/routes.h"
 #include "server/daemon/task_queue.h"
 #include "server/daemon/upload.h"
+#include "service/session_store.h"
 #include "storage/process_memory.h"
-#include "storage/session_store.h"
 
 namespace limner::daemon {
 namespace {

@@ -6,7 +6,7 @@
 
 #include "server/daemon/metrics.h"
 #include "server/daemon/router.h"
-#include "storage/session_store.h"
+#include "service/session_store.h"
 
 namespace limner::daemon {
 

@@ -4,7 +4,7 @@
 // clang-format off
 // Eigen (via the storage headers) before httplib: httplib pulls in
 // <resolv.h>, whose `_res` macro breaks Eigen's product kernels.
-#include "storage/tile_server.h"
+#include "storage/viewer/tile_server.h"
 #include "storage/tile_store.h"
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>

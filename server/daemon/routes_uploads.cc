@@ -6,7 +6,7 @@
 #include "server/daemon/api_error.h"
 #include "server/daemon/routes.h"
 #include "server/daemon/upload.h"
-#include "storage/session_store.h"
+#include "service/session_store.h"
 
 namespace limner::daemon {
 namespace {

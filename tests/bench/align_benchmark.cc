@@ -22,13 +22,13 @@
 #include <string>
 #include <vector>
 
-#include "engine/align/align_driver.h"
 #include "engine/align/alignment.h"
 #include "engine/align/road_markings.h"
-#include "engine/align/synthetic_scene.h"
-#include "engine/core/atomic_file.h"
 #include "engine/core/check.h"
-#include "engine/core/pose_io.h"
+#include "engine/io/atomic_file.h"
+#include "engine/io/pose_io.h"
+#include "engine/synth/align_driver.h"
+#include "engine/synth/synthetic_scene.h"
 
 namespace limner {
 namespace {

@@ -9,7 +9,7 @@
 #include <tuple>
 #include <vector>
 
-#include "engine/image_colorizer.h"
+#include "engine/color/image_colorizer.h"
 
 namespace limner {
 namespace {

@@ -17,7 +17,7 @@
 #include <string>
 #include <vector>
 
-#include "engine/core/point_reader.h"
+#include "engine/io/point_reader.h"
 #include "storage/candidate_store.h"
 #include "storage/ingest.h"
 #include "storage/tile_cache.h"

@@ -1,0 +1,64 @@
+#include "engine/io/atomic_file.h"
+
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+
+#include "engine/core/check.h"
+
+namespace limner {
+
+AtomicFile::AtomicFile(const std::string& path)
+    : path_(path), tmp_path_(path + ".tmp." + std::to_string(::getpid())) {
+  out_.open(tmp_path_, std::ios::binary | std::ios::trunc);
+  LIMNER_CHECK(out_.good(),
+               "cannot open '" << tmp_path_ << "' for writing: " << std::strerror(errno));
+}
+
+AtomicFile::~AtomicFile() {
+  if (!committed_) {
+    out_.close();
+    std::remove(tmp_path_.c_str());
+  }
+}
+
+void AtomicFile::Commit() {
+  out_.flush();
+  LIMNER_CHECK(out_.good(), "write to '" << tmp_path_ << "' failed (disk full?)");
+  out_.close();
+  const int fd = ::open(tmp_path_.c_str(), O_RDONLY);
+  if (fd >= 0) {
+    ::fsync(fd);
+    ::close(fd);
+  }
+  LIMNER_CHECK(
+      std::rename(tmp_path_.c_str(), path_.c_str()) == 0,
+      "cannot rename '" << tmp_path_ << "' to '" << path_ << "': " << std::strerror(errno));
+  committed_ = true;
+}
+
+void WriteFileAtomically(const std::string& path, const std::string& content) {
+  AtomicFile file(path);
+  file.stream().write(content.data(), static_cast<std::streamsize>(content.size()));
+  file.Commit();
+}
+
+void WriteFileRenamed(const std::string& path, const std::string& content) {
+  const std::string tmp = path + ".tmp";
+  {
+    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
+    out.write(content.data(), static_cast<std::streamsize>(content.size()));
+    out.close();
+    LIMNER_CHECK(out, tmp << ": write failed");
+  }
+  std::error_code ec;
+  std::filesystem::rename(tmp, path, ec);
+  LIMNER_CHECK(!ec, "rename " << tmp << " -> " << path << ": " << ec.message());
+}
+
+}  // namespace limner

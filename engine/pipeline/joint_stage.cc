@@ -1,0 +1,356 @@
+#include "engine/pipeline/joint_stage.h"
+
+#include <algorithm>
+#include <cmath>
+#include <opencv2/imgcodecs.hpp>
+
+#include "engine/color/scene.h"
+#include "engine/core/check.h"
+#include "engine/core/parallel.h"
+
+namespace limner {
+namespace {
+
+// An image its own alignment placed precisely enough to hold its pose and
+// lend its colors. The road-structure fallback's poses are refined but held
+// translation and are good to a few tenths of a degree: they move, and lend
+// nothing, like the coarse ones.
+bool HoldsItsPose(const ImageResult& r) {
+  return r.status == "refined" && r.alignment.method != "road";
+}
+
+// A sampled point's position, recovered from a candidate's pixel and range
+// at the pose that produced it (that pose projected the map point there, so
+// the position is the map's, whatever the pose's error).
+struct PointPosition {
+  uint32_t point;
+  Eigen::Vector3d position;
+};
+
+double Median(std::vector<double> v) {
+  if (v.empty()) return 0;
+  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+  return v[v.size() / 2];
+}
+
+// The shared points of the session: each point seen by two or more images,
+// one of them moving, with the images that see it (sorted by point, then
+// image; obs[begin[p] .. begin[p + 1]) are point p's).
+struct SharedPoints {
+  std::vector<Eigen::Vector3d> position;
+  std::vector<uint32_t> begin;
+  std::vector<uint32_t> image;  // session image index of each observation
+  size_t size() const { return position.size(); }
+};
+
+// A solve's images: the moving ones and the images they share points with,
+// at most the stage's image cap (every image's gray is held during a solve).
+struct Batch {
+  std::vector<size_t> moving;
+  std::vector<size_t> images;  // sorted, moving ones included
+};
+
+// Greedy in session order (neighbouring images are usually near in it), so
+// a batch's moving images share most of their neighbours; at most
+// max_moving of them per batch. A moving image
+// whose neighbours alone pass the cap keeps those it shares most points with.
+std::vector<Batch> MakeBatches(const std::vector<size_t>& moving,
+                               const std::vector<std::vector<std::pair<size_t, int>>>& neighbours,
+                               size_t cap, size_t max_moving) {
+  std::vector<Batch> batches;
+  Batch current;
+  for (size_t k = 0; k < moving.size(); ++k) {
+    std::vector<std::pair<size_t, int>> nb = neighbours[k];
+    std::sort(nb.begin(), nb.end(), [](const auto& a, const auto& b) {
+      return a.second != b.second ? a.second > b.second : a.first < b.first;
+    });
+    if (nb.size() + 1 > cap) nb.resize(cap - 1);
+    std::vector<size_t> own = {moving[k]};
+    for (const auto& [image, count] : nb) own.push_back(image);
+    std::sort(own.begin(), own.end());
+    std::vector<size_t> merged;
+    std::set_union(current.images.begin(), current.images.end(), own.begin(), own.end(),
+                   std::back_inserter(merged));
+    if (!current.moving.empty() && (merged.size() > cap || current.moving.size() >= max_moving)) {
+      batches.push_back(std::move(current));
+      current = Batch();
+      merged = own;
+    }
+    current.moving.push_back(moving[k]);
+    current.images = std::move(merged);
+  }
+  if (!current.moving.empty()) batches.push_back(std::move(current));
+  return batches;
+}
+
+}  // namespace
+
+JointStageResult RunJointStage(const std::vector<BundleImage>& entries,
+                               const std::map<std::string, Camera>& cameras,
+                               const CandidateStream& candidates, const ColorizeOptions& options,
+                               std::vector<ImageResult>* results) {
+  LIMNER_CHECK(entries.size() == results->size(), "joint stage: " << entries.size()
+                                                                  << " images but "
+                                                                  << results->size() << " results");
+  JointStageResult stage;
+  const JointPhotometricOptions& jo = options.joint;
+  std::vector<size_t> taking;  // images with candidates
+  std::vector<double> counts;
+  for (size_t i = 0; i < results->size(); ++i) {
+    const ImageResult& r = (*results)[i];
+    if (r.status == "failed" || r.candidates == 0) continue;
+    taking.push_back(i);
+    counts.push_back(static_cast<double>(r.candidates));
+  }
+  if (!options.refine || !jo.enabled) {
+    stage.skipped = "disabled";
+    return stage;
+  }
+  if (taking.size() < 2) {
+    stage.skipped = "fewer than two images with candidates";
+    return stage;
+  }
+  size_t refined = 0;
+  for (size_t i : taking) refined += HoldsItsPose((*results)[i]);
+  if (refined == taking.size() && !jo.move_refined) {
+    stage.skipped = "every image was refined by its own alignment";
+    return stage;
+  }
+  // Every image moves with every other in one solve, which cannot be split:
+  // asked for, or when too few images were refined on their own to trust
+  // them (and the session fits in one solve).
+  const size_t cap = static_cast<size_t>(options.joint_max_images);
+  const bool few_refined =
+      static_cast<double>(refined) < jo.hold_refined_fraction * static_cast<double>(taking.size());
+  const bool all_move = jo.move_refined || (few_refined && taking.size() <= cap);
+  if (all_move && taking.size() > cap) {
+    stage.skipped = std::to_string(taking.size()) + " images move together, more than " +
+                    "joint_max_images (" + std::to_string(cap) + ")";
+    return stage;
+  }
+  stage.all_moved = all_move;
+  std::vector<char> is_moving(results->size(), 0);
+  std::vector<size_t> moving;
+  for (size_t i : taking)
+    if (all_move || !HoldsItsPose((*results)[i])) is_moving[i] = 1, moving.push_back(i);
+
+  // A hash sample of the points, the same for every image, about
+  // samples_per_image of the median image's candidates; candidates at depth
+  // edges or the border are left out (their color is the least certain).
+  // Only the points a moving image samples say anything about a moving
+  // pose: the moving images' candidates give them (and their positions),
+  // then the other images' candidates say who else sees them.
+  const double fraction =
+      std::min(1.0, static_cast<double>(jo.samples_per_image) / std::max(1.0, Median(counts)));
+  auto sampled_candidate = [&](const Candidate& c) {
+    return c.flags == 0 && SampledPoint(c.point ^ 0x5bd1e995u, fraction);
+  };
+  std::vector<PointPosition> wanted;
+  std::vector<std::pair<uint32_t, uint32_t>> seen;  // (point, image)
+  for (size_t i : moving) {
+    const Camera& camera = cameras.at(entries[i].camera);
+    const Rigid3d& pose = (*results)[i].world_from_camera;
+    candidates(i, [&](const CandidateList& chunk) {
+      for (const Candidate& c : chunk) {
+        if (!sampled_candidate(c)) continue;
+        const Eigen::Vector3d ray = camera.PixelToRay(Eigen::Vector2d(c.u, c.v)).normalized();
+        wanted.push_back({c.point, pose * (ray * static_cast<double>(c.range_m))});
+        seen.emplace_back(c.point, static_cast<uint32_t>(i));
+      }
+    });
+  }
+  auto by_point = [](const PointPosition& a, const PointPosition& b) { return a.point < b.point; };
+  std::stable_sort(wanted.begin(), wanted.end(), by_point);
+  wanted.erase(std::unique(wanted.begin(), wanted.end(),
+                           [](const PointPosition& a, const PointPosition& b) {
+                             return a.point == b.point;
+                           }),
+               wanted.end());
+  for (size_t i : taking) {
+    if (is_moving[i]) continue;
+    candidates(i, [&](const CandidateList& chunk) {
+      for (const Candidate& c : chunk)
+        if (sampled_candidate(c) &&
+            std::binary_search(wanted.begin(), wanted.end(), PointPosition{c.point, {}}, by_point))
+          seen.emplace_back(c.point, static_cast<uint32_t>(i));
+    });
+  }
+  std::sort(seen.begin(), seen.end());
+  seen.erase(std::unique(seen.begin(), seen.end()), seen.end());
+  SharedPoints shared;
+  {
+    size_t w = 0;
+    for (size_t b = 0; b < seen.size();) {
+      size_t e = b;
+      while (e < seen.size() && seen[e].first == seen[b].first) ++e;
+      while (wanted[w].point < seen[b].first) ++w;  // every point seen has a position
+      if (e - b >= 2) {
+        shared.begin.push_back(static_cast<uint32_t>(shared.image.size()));
+        shared.position.push_back(wanted[w].position);
+        for (size_t k = b; k < e; ++k) shared.image.push_back(seen[k].second);
+      }
+      b = e;
+    }
+    shared.begin.push_back(static_cast<uint32_t>(shared.image.size()));
+  }
+  wanted = {};
+  seen = {};
+
+  // For each moving image: its shared points, and every image it shares
+  // points with, with how many.
+  std::vector<int> slot(results->size(), -1);
+  for (size_t k = 0; k < moving.size(); ++k) slot[moving[k]] = static_cast<int>(k);
+  std::vector<std::vector<uint32_t>> points_of(moving.size());
+  std::vector<std::map<size_t, int>> co_observers(moving.size());
+  for (size_t p = 0; p < shared.size(); ++p)
+    for (uint32_t a = shared.begin[p]; a < shared.begin[p + 1]; ++a) {
+      const int k = slot[shared.image[a]];
+      if (k < 0) continue;
+      points_of[k].push_back(static_cast<uint32_t>(p));
+      for (uint32_t b = shared.begin[p]; b < shared.begin[p + 1]; ++b)
+        if (b != a) ++co_observers[k][shared.image[b]];
+    }
+
+  JointPhotometricOptions solve_options = jo;
+  solve_options.threads = ResolveThreads(options.threads);
+  solve_options.move_refined = all_move;
+  // Which images lend their colors: those refined on their own (unless
+  // every image moves) and, in later batches, those the step placed.
+  std::vector<char> accepted(results->size(), 0);
+  auto lends = [&](size_t i) { return !all_move && (accepted[i] || HoldsItsPose((*results)[i])); };
+  std::vector<int> point_stamp(shared.size(), -1);
+  std::vector<int> batch_of(results->size(), -1);
+  int batch_id = 0;
+  // Sweeps: an image accepted in one batch holds in the batches after it; a
+  // moving image refused before a neighbour in another batch was accepted
+  // is tried again in the next sweep (as the solver's rounds do within one).
+  std::vector<size_t> pending = moving;
+  for (int sweep = 0; sweep < std::max(1, jo.rounds) && !pending.empty(); ++sweep) {
+    // A moving image is fitted to the images lending colors, never to
+    // another moving one (with all_move, to every image it overlaps).
+    std::vector<size_t> batched;
+    std::vector<std::vector<std::pair<size_t, int>>> anchors;
+    for (size_t i : pending) {
+      std::vector<std::pair<size_t, int>> a;
+      for (const auto& [j, count] : co_observers[slot[i]])
+        if (all_move || lends(j)) a.emplace_back(j, count);
+      if (a.empty()) {
+        // Nothing to align to (yet): its gray is not read.
+        ImageResult& r = (*results)[i];
+        r.joint_attempted = true;
+        r.joint = JointImageOutcome();
+        r.joint.reason = "shares no sampled point with an image that lends its colors";
+        continue;
+      }
+      batched.push_back(i);
+      anchors.push_back(std::move(a));
+    }
+    std::vector<char> accepted_now(results->size(), 0);
+    ++stage.sweeps;
+    // (Few moving images per solve: measured on a 160-image street with 16
+    // frames left dark, one solve moving all 16 placed 1, batches of <= 40
+    // images (1-2 moving each) placed 11, all within 0.11 deg.)
+    const size_t max_moving =
+        all_move ? moving.size() : static_cast<size_t>(options.joint_max_moving);
+    for (const Batch& batch : MakeBatches(batched, anchors, cap, max_moving)) {
+      const int id = batch_id++;
+      std::vector<int> local(results->size(), -1);
+      std::vector<size_t> global;
+      for (size_t i : batch.moving) batch_of[i] = id;
+      for (size_t i : batch.images) {
+        if (batch_of[i] != id && !lends(i)) continue;
+        local[i] = static_cast<int>(global.size());
+        global.push_back(i);
+      }
+      std::vector<JointImage> images(global.size());
+      std::vector<cv::Mat> grays(global.size());
+      for (size_t l = 0; l < global.size(); ++l) {
+        const size_t i = global[l];
+        const ImageResult& r = (*results)[i];
+        images[l].camera = &cameras.at(entries[i].camera);
+        images[l].world_from_camera = r.world_from_camera;
+        images[l].refined = batch_of[i] != id || (all_move && HoldsItsPose(r));
+        grays[l] = cv::imread(entries[i].path, cv::IMREAD_GRAYSCALE);
+        LIMNER_CHECK(!grays[l].empty(),
+                     entries[i].path << ": cannot decode image for the joint stage");
+        images[l].gray = ImageView{grays[l].data, grays[l].cols, grays[l].rows, grays[l].step};
+      }
+      // The batch's points: those its moving images see, each once.
+      std::vector<Eigen::Vector3d> points;
+      std::vector<JointObservation> observations;
+      for (size_t i : batch.moving)
+        for (uint32_t p : points_of[slot[i]]) {
+          if (point_stamp[p] == id) continue;
+          point_stamp[p] = id;
+          const uint32_t index = static_cast<uint32_t>(points.size());
+          size_t kept = 0;
+          for (uint32_t a = shared.begin[p]; a < shared.begin[p + 1]; ++a)
+            if (local[shared.image[a]] >= 0)
+              observations.push_back({index, static_cast<uint16_t>(local[shared.image[a]])}),
+                  ++kept;
+          if (kept >= 2)
+            points.push_back(shared.position[p]);
+          else
+            observations.resize(observations.size() - kept);
+        }
+      const JointResult solved = SolveJointPhotometric(images, points, observations, solve_options);
+      stage.ran = true;
+      ++stage.batches;
+      stage.max_batch_images = std::max(stage.max_batch_images, global.size());
+      stage.points += solved.points;
+      stage.observations += solved.observations;
+      stage.rounds = std::max(stage.rounds, solved.rounds);
+      stage.iterations += solved.iterations;
+
+      // A coarse image the step aligned is as reliable as the refined images
+      // it was aligned to: it takes their median reprojection error.
+      std::vector<double> refined_px;
+      for (size_t l = 0; l < global.size(); ++l)
+        if (HoldsItsPose((*results)[global[l]]) && solved.images[l].joined)
+          refined_px.push_back((*results)[global[l]].reprojection_error_px);
+      const double neighbours_px =
+          refined_px.empty() ? options.prior_reprojection_px : Median(refined_px);
+      for (size_t l = 0; l < global.size(); ++l) {
+        const size_t i = global[l];
+        ImageResult& r = (*results)[i];
+        const JointImageOutcome& outcome = solved.images[l];
+        if (batch_of[i] != id) {
+          // A lending image lends to several batches: report the one it
+          // shared most points in.
+          if (!r.joint_attempted || outcome.shared_points > r.joint.shared_points)
+            r.joint = outcome;
+          r.joint_attempted = true;
+          continue;
+        }
+        r.joint_attempted = true;
+        r.joint = outcome;
+        if (!outcome.accepted) continue;
+        r.world_from_camera = outcome.world_from_camera;
+        if (!HoldsItsPose(r)) {
+          const std::string own = r.status == "refined" ? "placed by the road fallback" : r.message;
+          r.status = "refined";
+          r.message = "aligned by the joint photometric step (own alignment: " + own + ")";
+          r.reprojection_error_px = neighbours_px;
+        }
+        accepted[i] = accepted_now[i] = 1;
+      }
+    }
+    // Retry the refused (or not yet anchored) images one of whose
+    // neighbours was accepted in another batch of this sweep.
+    std::vector<size_t> retry;
+    if (!all_move)
+      for (size_t i : pending) {
+        if (accepted[i]) continue;
+        bool fresh = false;
+        for (const auto& [j, count] : co_observers[slot[i]])
+          fresh |= accepted_now[j] && (batch_of[i] < 0 || batch_of[j] != batch_of[i]);
+        if (fresh) retry.push_back(i);
+      }
+    pending = std::move(retry);
+  }
+  for (size_t i : taking)
+    if (accepted[i]) stage.moved.push_back(i);
+  return stage;
+}
+
+}  // namespace limner
