@@ -20,6 +20,7 @@
 #include "engine/color/scene.h"
 #include "engine/color/scoring.h"
 #include "engine/core/check.h"
+#include "engine/core/clock.h"
 #include "engine/core/parallel.h"
 #include "engine/io/atomic_file.h"
 #include "storage/candidate_spill.h"
@@ -31,10 +32,6 @@
 namespace limner::storage {
 namespace fs = std::filesystem;
 namespace {
-
-double MsSince(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-}
 
 // Identifies the map file an ingest read: a changed file (size or
 // modification time) at the same path is a different map.

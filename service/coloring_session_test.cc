@@ -115,7 +115,7 @@ TEST(CandidateSpill, RoundTripsResultAndCandidates) {
   ImageResult r;
   r.name = "img_0003.png";
   r.camera = "cam";
-  r.status = "refined";
+  r.status = ImageStatus::kRefined;
   r.world_from_camera.translation = Eigen::Vector3d(1.0 / 3, 2, 3);
   r.candidates = 2;
   CandidateList c(2);

@@ -17,8 +17,28 @@
 #include "engine/align/lidar_edges.h"
 #include "engine/align/nid.h"
 #include "engine/core/check.h"
+#include "engine/core/clock.h"
 
 namespace limner {
+
+const char* AlignMethodName(AlignMethod method) {
+  switch (method) {
+    case AlignMethod::kEdges:
+      return "edges";
+    case AlignMethod::kRoad:
+      return "road";
+    case AlignMethod::kNone:
+      break;
+  }
+  return "";
+}
+
+AlignMethod ParseAlignMethod(const std::string& name) {
+  if (name.empty()) return AlignMethod::kNone;
+  if (name == "edges") return AlignMethod::kEdges;
+  if (name == "road") return AlignMethod::kRoad;
+  LIMNER_THROW("unknown alignment method '" << name << "' (expected edges or road)");
+}
 
 void AlignOptions::Validate() const {
   LIMNER_CHECK(search_rotation_deg >= 0 && search_rotation_deg <= 30,
@@ -60,10 +80,6 @@ namespace {
 using Clock = std::chrono::steady_clock;
 // Fewer edge points than this do not check a road-fallback pose.
 constexpr int kRoadCheckEdges = 50;
-
-double MsSince(Clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
-}
 
 // camera_from_local: p_camera = R * p_local + t (p_local = Scene::positions).
 struct Pose {
@@ -681,8 +697,8 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
   const double start_error =
       std::max(10.0, Chamfer(e0, start, camera, full, 30.0, options.inlier_gate_px).rms_clipped);
   auto reject = [&](const std::string& why) {
-    result.status = "coarse";
-    result.method.clear();
+    result.refined = false;
+    result.method = AlignMethod::kNone;
     result.reason = why;
     result.world_from_camera = coarse_world_from_camera;
     result.reprojection_error_px = start_error;
@@ -711,8 +727,8 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
         else if (use_nid && !(nid <= result.nid_before + options.road_max_nid_loss))
           contra << "its NID is worse: " << result.nid_before << " -> " << nid;
         if (contra.str().empty()) {
-          result.status = "refined";
-          result.method = "road";
+          result.refined = true;
+          result.method = AlignMethod::kRoad;
           result.reason.clear();
           result.world_from_camera = result.road.world_from_camera;
           result.score_after = edge_score;
@@ -1073,8 +1089,8 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
     s << "left the search region: " << moved_deg << " deg, " << moved_m << " m";
     return reject(s.str());
   }
-  result.status = "refined";
-  result.method = "edges";
+  result.refined = true;
+  result.method = AlignMethod::kEdges;
   result.reason.clear();
   result.world_from_camera = ToWorldFromCamera(T, scene.origin);
   result.reprojection_error_px = after.inlier_rms;

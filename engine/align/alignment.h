@@ -107,12 +107,19 @@ struct AlignOptions {
   void Validate() const;
 };
 
+// How an accepted pose was found: the edge and photometric stages, or the
+// road fallback. kNone while the pose is the start.
+enum class AlignMethod { kNone, kEdges, kRoad };
+// "", "edges", "road": the spellings of report.json.
+const char* AlignMethodName(AlignMethod method);
+// Throws limner::Error naming any other spelling.
+AlignMethod ParseAlignMethod(const std::string& name);
+
 struct AlignResult {
-  Rigid3d world_from_camera;      // refined, or the start when rejected
-  std::string status = "coarse";  // "refined" when accepted
-  std::string reason;             // why it was rejected (empty when refined)
-  std::string
-      method;  // "edges" (edges + photometric) or "road" (the road fallback); empty if coarse
+  Rigid3d world_from_camera;  // refined, or the start when rejected
+  bool refined = false;       // accepted; else the start is kept
+  std::string reason;         // why it was rejected (empty when refined)
+  AlignMethod method = AlignMethod::kNone;
   bool road_tried = false;
   RoadStructureResult road;                  // the fallback's figures when road_tried
   double reprojection_error_px = 0;          // robust RMS point-to-edge distance, full resolution

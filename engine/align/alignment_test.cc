@@ -40,7 +40,7 @@ TEST(Alignment, RecoversAPerturbedPose) {
       Eigen::Vector3d(0.06, -0.05, 0.06));
   ASSERT_GT(RotationDistanceDeg(start.rotation, s.world_from_camera.rotation), 1.9);
   const AlignResult r = AlignImage(s.scene, s.camera, start, s.view(), AlignOptions());
-  EXPECT_EQ(r.status, "refined") << r.reason;
+  EXPECT_TRUE(r.refined) << r.reason;
   EXPECT_TRUE(r.reason.empty());
   EXPECT_LT(RotErr(r, s.world_from_camera), 0.12);
   EXPECT_LT(TransErr(r, s.world_from_camera), 0.025);
@@ -80,7 +80,7 @@ TEST(Alignment, StartAtTheTruthStaysThere) {
   const Rigid3d& last = r.stage_poses.back().second;
   EXPECT_LT(RotationDistanceDeg(last.rotation, s.world_from_camera.rotation), 0.1) << stages;
   EXPECT_LT((last.translation - s.world_from_camera.translation).norm(), 0.035)
-      << r.status << " " << r.reason << stages;
+      << (r.refined ? "refined" : "coarse") << " " << r.reason << stages;
   EXPECT_LT(RotErr(r, s.world_from_camera), 0.1);
   EXPECT_LT(TransErr(r, s.world_from_camera), 0.025);
 }
@@ -107,9 +107,9 @@ TEST(Alignment, MismatchedImageKeepsTheCoarsePose) {
   for (const auto& [name, pose] : r.stage_poses)
     stages += " " + name + " " +
               std::to_string(RotationDistanceDeg(pose.rotation, s.world_from_camera.rotation));
-  EXPECT_EQ(r.status, "coarse") << "nid " << r.nid_before << " -> " << r.nid_after << " edges "
-                                << r.score_before << " -> " << r.score_after << " inliers "
-                                << r.inlier_fraction << " condition " << r.condition << stages;
+  EXPECT_FALSE(r.refined) << "nid " << r.nid_before << " -> " << r.nid_after << " edges "
+                          << r.score_before << " -> " << r.score_after << " inliers "
+                          << r.inlier_fraction << " condition " << r.condition << stages;
   EXPECT_FALSE(r.reason.empty());
   EXPECT_GE(r.reprojection_error_px, 10.0);
   EXPECT_EQ(r.world_from_camera.translation, start.translation);
@@ -124,7 +124,7 @@ TEST(Alignment, FeaturelessWallIsRejected) {
   const Rigid3d start = PerturbCameraPose(s.world_from_camera, Eigen::Vector3d(0.02, 0.01, 0),
                                           Eigen::Vector3d::Zero());
   const AlignResult r = AlignImage(s.scene, s.camera, start, s.view(), AlignOptions());
-  EXPECT_EQ(r.status, "coarse");
+  EXPECT_FALSE(r.refined);
   EXPECT_FALSE(r.reason.empty());
   EXPECT_GE(r.reprojection_error_px, 10.0);
   EXPECT_LT(RotationDistanceDeg(r.world_from_camera.rotation, start.rotation), 1e-9);

@@ -13,6 +13,8 @@
 #include <opencv2/imgproc.hpp>
 
 #include "engine/core/check.h"
+#include "engine/core/clock.h"
+#include "engine/core/stats.h"
 
 namespace limner {
 
@@ -174,10 +176,6 @@ struct ExposurePriorCost {
   }
 };
 
-double MsSince(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-}
-
 // The residual of one observation at a pose, on a level (scalar path).
 bool Sample(const LevelImage& level, const Camera& camera, const PoseBlock& pose,
             const Eigen::Vector3d& x, double* value) {
@@ -202,12 +200,6 @@ double Displacement(const Camera& camera, const PoseBlock& a, const PoseBlock& b
   double ua[2], ub[2];
   if (!project(a, ua) || !project(b, ub)) return -1;
   return std::hypot(ua[0] - ub[0], ua[1] - ub[1]);
-}
-
-double Median(std::vector<double> v) {
-  if (v.empty()) return 0;
-  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-  return v[v.size() / 2];
 }
 
 // One round: the images not yet refined move against the others.
@@ -594,7 +586,7 @@ JointResult SolveRound(const std::vector<JointImage>& images,
         (result.images[i].shared_points >= options.min_shared_points ? held : held_few)
             .push_back(after[i]);
     }
-    typical = Median(!held.empty() ? held : !held_few.empty() ? held_few : moving);
+    typical = UpperMedian(!held.empty() ? held : !held_few.empty() ? held_few : moving);
   }
   for (size_t i = 0; i < n_images; ++i) {
     JointImageOutcome& out = result.images[i];
@@ -619,7 +611,7 @@ JointResult SolveRound(const std::vector<JointImage>& images,
           const double v = Displacement(*images[i].camera, start[i], pose[i], local[p]);
           if (v >= 0) d.push_back(v);
         }
-    out.moved_px = Median(std::move(d));
+    out.moved_px = UpperMedian(std::move(d));
     if (out.moved_deg > options.max_move_deg || out.moved_m > options.max_move_m) {
       out.reason = "moved beyond the bounds";
     } else if (out.neighbours < options.min_neighbours) {

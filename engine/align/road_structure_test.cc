@@ -102,14 +102,14 @@ TEST(RoadStructure, AlignImageFallsBackToTheRoad) {
   o.edge_only_min_edge_points = 1000000;
   o.road = TestOptions();
   const AlignResult r = AlignImage(s.scene, s.camera, start, s.view(), o);
-  EXPECT_EQ(r.status, "refined") << r.reason;
-  EXPECT_EQ(r.method, "road");
+  EXPECT_TRUE(r.refined) << r.reason;
+  EXPECT_EQ(r.method, AlignMethod::kRoad);
   EXPECT_TRUE(r.road_tried);
   EXPECT_LT(RotationDistanceDeg(r.world_from_camera.rotation, s.world_from_camera.rotation), 0.1);
   EXPECT_GE(r.reprojection_error_px, o.road_min_error_px);
   o.road_fallback = false;
   const AlignResult off = AlignImage(s.scene, s.camera, start, s.view(), o);
-  EXPECT_EQ(off.status, "coarse");
+  EXPECT_FALSE(off.refined);
   EXPECT_FALSE(off.road_tried);
   EXPECT_NE(off.reason.find("too few edges"), std::string::npos) << off.reason;
 }
@@ -132,10 +132,10 @@ TEST(RoadStructure, AlignImageRefusesARoadPoseTheEdgesContradict) {
   o.road = TestOptions();
   const AlignResult r = AlignImage(s.scene, s.camera, s.world_from_camera, s.view(), o);
   ASSERT_TRUE(r.road_tried);
-  EXPECT_EQ(r.status, "coarse") << "road pose "
-                                << RotationDistanceDeg(r.world_from_camera.rotation,
-                                                       s.world_from_camera.rotation)
-                                << " deg off";
+  EXPECT_FALSE(r.refined) << "road pose "
+                          << RotationDistanceDeg(r.world_from_camera.rotation,
+                                                 s.world_from_camera.rotation)
+                          << " deg off";
   EXPECT_FALSE(r.road.accepted);
   EXPECT_NE(r.reason.find("contradicts the image: its edge score is worse"), std::string::npos)
       << r.reason;

@@ -7,6 +7,7 @@
 #include "engine/color/scene.h"
 #include "engine/core/check.h"
 #include "engine/core/parallel.h"
+#include "engine/core/stats.h"
 
 namespace limner {
 namespace {
@@ -16,7 +17,7 @@ namespace {
 // translation and are good to a few tenths of a degree: they move, and lend
 // nothing, like the coarse ones.
 bool HoldsItsPose(const ImageResult& r) {
-  return r.status == "refined" && r.alignment.method != "road";
+  return r.status == ImageStatus::kRefined && r.alignment.method != AlignMethod::kRoad;
 }
 
 // A sampled point's position, recovered from a candidate's pixel and range
@@ -26,12 +27,6 @@ struct PointPosition {
   uint32_t point;
   Eigen::Vector3d position;
 };
-
-double Median(std::vector<double> v) {
-  if (v.empty()) return 0;
-  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-  return v[v.size() / 2];
-}
 
 // The shared points of the session: each point seen by two or more images,
 // one of them moving, with the images that see it (sorted by point, then
@@ -98,7 +93,7 @@ JointStageResult RunJointStage(const std::vector<BundleImage>& entries,
   std::vector<double> counts;
   for (size_t i = 0; i < results->size(); ++i) {
     const ImageResult& r = (*results)[i];
-    if (r.status == "failed" || r.candidates == 0) continue;
+    if (r.status == ImageStatus::kFailed || r.candidates == 0) continue;
     taking.push_back(i);
     counts.push_back(static_cast<double>(r.candidates));
   }
@@ -141,7 +136,7 @@ JointStageResult RunJointStage(const std::vector<BundleImage>& entries,
   // pose: the moving images' candidates give them (and their positions),
   // then the other images' candidates say who else sees them.
   const double fraction =
-      std::min(1.0, static_cast<double>(jo.samples_per_image) / std::max(1.0, Median(counts)));
+      std::min(1.0, static_cast<double>(jo.samples_per_image) / std::max(1.0, UpperMedian(counts)));
   auto sampled_candidate = [&](const Candidate& c) {
     return c.flags == 0 && SampledPoint(c.point ^ 0x5bd1e995u, fraction);
   };
@@ -309,7 +304,7 @@ JointStageResult RunJointStage(const std::vector<BundleImage>& entries,
         if (HoldsItsPose((*results)[global[l]]) && solved.images[l].joined)
           refined_px.push_back((*results)[global[l]].reprojection_error_px);
       const double neighbours_px =
-          refined_px.empty() ? options.prior_reprojection_px : Median(refined_px);
+          refined_px.empty() ? options.prior_reprojection_px : UpperMedian(refined_px);
       for (size_t l = 0; l < global.size(); ++l) {
         const size_t i = global[l];
         ImageResult& r = (*results)[i];
@@ -327,8 +322,9 @@ JointStageResult RunJointStage(const std::vector<BundleImage>& entries,
         if (!outcome.accepted) continue;
         r.world_from_camera = outcome.world_from_camera;
         if (!HoldsItsPose(r)) {
-          const std::string own = r.status == "refined" ? "placed by the road fallback" : r.message;
-          r.status = "refined";
+          const std::string own =
+              r.status == ImageStatus::kRefined ? "placed by the road fallback" : r.message;
+          r.status = ImageStatus::kRefined;
           r.message = "aligned by the joint photometric step (own alignment: " + own + ")";
           r.reprojection_error_px = neighbours_px;
         }

@@ -70,12 +70,12 @@ void RunFirstPass(const std::string& dir, const std::set<size_t>& lone,
     const Rigid3d& gt = pass->reference.at(entry.name);
     if (lone.count(i)) {
       r.world_from_camera = PerturbCameraPose(gt, rotvec, shift);
-      r.status = "coarse";
+      r.status = ImageStatus::kCoarse;
       r.message = "too few edges";
       r.reprojection_error_px = options.rejected_reprojection_px;
     } else {
       r.world_from_camera = gt;
-      r.status = "refined";
+      r.status = ImageStatus::kRefined;
       r.reprojection_error_px = 1.0;
     }
     CandidateList& list = pass->candidates[i];
@@ -126,7 +126,7 @@ void ExpectLoneFramesAligned(const FirstPass& pass, const std::vector<ImageResul
           i, rot, trans, r.joint.moved_deg, r.joint.moved_m, r.joint.residual_before,
           r.joint.residual_after, r.joint.correlation, stage.batches, stage.max_batch_images);
       EXPECT_TRUE(r.joint.accepted) << i << ": " << r.joint.reason;
-      EXPECT_EQ(r.status, "refined");
+      EXPECT_EQ(r.status, ImageStatus::kRefined);
       EXPECT_NE(r.message.find("joint photometric"), std::string::npos) << r.message;
       // Measured 0.01-0.11 deg and <= 1.4 cm (synthetic street, 4 deg starts).
       EXPECT_LT(rot, 0.15) << i;
@@ -141,7 +141,7 @@ void ExpectLoneFramesAligned(const FirstPass& pass, const std::vector<ImageResul
       holding += r.joint_attempted;
       EXPECT_FALSE(r.joint_attempted && r.joint.accepted) << i;
       EXPECT_TRUE(SamePose(r.world_from_camera, before[i].world_from_camera)) << i;
-      EXPECT_EQ(r.status, "refined");
+      EXPECT_EQ(r.status, ImageStatus::kRefined);
     }
   }
   EXPECT_GE(holding, 2);
@@ -205,9 +205,10 @@ JointStageResult RunCappedAndExpectPlaced(const std::string& dir, const std::set
               stage.max_batch_images, stage.sweeps);
   for (size_t i : lone) {
     const ImageResult& r = pass->results[i];
-    std::printf("joint %s: image %zu %s, %.3f deg, %d neighbours: %s\n", label, i, r.status.c_str(),
-                RotationErrorDeg(*pass, i), r.joint.neighbours, r.joint.reason.c_str());
-    EXPECT_EQ(r.status, "refined") << i << ": " << r.joint.reason;
+    std::printf("joint %s: image %zu %s, %.3f deg, %d neighbours: %s\n", label, i,
+                ImageStatusName(r.status), RotationErrorDeg(*pass, i), r.joint.neighbours,
+                r.joint.reason.c_str());
+    EXPECT_EQ(r.status, ImageStatus::kRefined) << i << ": " << r.joint.reason;
     EXPECT_LT(RotationErrorDeg(*pass, i), max_deg) << i;
   }
   EXPECT_LE(stage.max_batch_images, static_cast<size_t>(cap));
@@ -253,7 +254,7 @@ TEST_F(JointStage, RefusesAnImageOfSomethingElse) {
               r.joint.correlation);
   EXPECT_FALSE(r.joint.accepted);
   EXPECT_NE(r.joint.reason.find("correlates"), std::string::npos) << r.joint.reason;
-  EXPECT_EQ(r.status, "coarse");
+  EXPECT_EQ(r.status, ImageStatus::kCoarse);
   EXPECT_TRUE(SamePose(r.world_from_camera, start));
 }
 

@@ -8,6 +8,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "engine/core/check.h"
+#include "engine/core/clock.h"
 #include "engine/core/parallel.h"
 #include "engine/pipeline/joint_stage.h"
 
@@ -20,10 +21,6 @@ namespace {
 // more than the border margin (16 px), so no row of a strip's own is flagged
 // at a cut.
 constexpr int kStripOverlapPx = 32;
-
-double MsSince(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-}
 
 cv::Mat LoadImageChecked(const std::string& path, const Camera* camera) {
   cv::Mat pixels = cv::imread(path, cv::IMREAD_COLOR);
@@ -50,9 +47,9 @@ void RefinePose(const SceneSource& scenes, const Camera& camera, const ImageView
   scenes.Extract(camera, r->world_from_camera_coarse, scene_options, &scene);
   r->refine_attempted = true;
   r->alignment = AlignImage(scene, camera, r->world_from_camera_coarse, view, options.align);
-  r->status = r->alignment.status;
+  r->status = r->alignment.refined ? ImageStatus::kRefined : ImageStatus::kCoarse;
   r->message = r->alignment.reason;
-  if (r->alignment.status == "refined") {
+  if (r->alignment.refined) {
     r->world_from_camera = r->alignment.world_from_camera;
     r->reprojection_error_px = r->alignment.reprojection_error_px;
   } else {
@@ -163,6 +160,25 @@ SceneOptions AlignmentSceneOptions(const ColorizeOptions& options) {
   return scene_options;
 }
 
+const char* ImageStatusName(ImageStatus status) {
+  switch (status) {
+    case ImageStatus::kRefined:
+      return "refined";
+    case ImageStatus::kFailed:
+      return "failed";
+    case ImageStatus::kCoarse:
+      break;
+  }
+  return "coarse";
+}
+
+ImageStatus ParseImageStatus(const std::string& name) {
+  if (name == "coarse") return ImageStatus::kCoarse;
+  if (name == "refined") return ImageStatus::kRefined;
+  if (name == "failed") return ImageStatus::kFailed;
+  LIMNER_THROW("unknown image status '" << name << "' (expected coarse, refined or failed)");
+}
+
 void ColorizeOptions::Validate() const {
   LIMNER_CHECK(std::isfinite(prior_reprojection_px) && prior_reprojection_px >= 0,
                "prior_reprojection_px must be >= 0");
@@ -238,7 +254,7 @@ ImageResult RunImageJob(const SceneSource& scenes, const BundleImage& entry, con
   r.world_from_camera_coarse = entry.world_from_camera_coarse;
   r.world_from_camera = entry.world_from_camera_coarse;
   r.reprojection_error_px = options.prior_reprojection_px;
-  r.status = "coarse";
+  r.status = ImageStatus::kCoarse;
   const cv::Mat pixels = LoadImageChecked(entry.path, &camera);
   const ImageView view{pixels.data, pixels.cols, pixels.rows, pixels.step};
   if (options.refine) RefinePose(scenes, camera, view, options, &r);
@@ -272,7 +288,7 @@ ImageResult FailedImageResult(const BundleImage& image, const std::string& messa
   r.camera = image.camera;
   r.world_from_camera_coarse = image.world_from_camera_coarse;
   r.world_from_camera = image.world_from_camera_coarse;
-  r.status = "failed";
+  r.status = ImageStatus::kFailed;
   r.message = message;
   return r;
 }
@@ -334,8 +350,8 @@ ColorizeResult ColorizeBundle(const Bundle& bundle, const PointCloud& map,
           std::lock_guard<std::mutex> lock(progress_mutex);
           ++done;
           say("colorize: image " + std::to_string(done) + "/" + std::to_string(num_images) + " " +
-              entry.name + ": " + r.status +
-              (r.alignment.method == "road" ? " (road fallback)" : "") + ", " +
+              entry.name + ": " + ImageStatusName(r.status) +
+              (r.alignment.method == AlignMethod::kRoad ? " (road fallback)" : "") + ", " +
               std::to_string(r.candidates) + " candidates");
         }
       },

@@ -61,11 +61,19 @@ struct ColorizeOptions {
   void Validate() const;
 };
 
+// An image's outcome: its pose refined, kept coarse (refinement off or
+// rejected), or its job failed (no candidates).
+enum class ImageStatus { kCoarse, kRefined, kFailed };
+// "coarse", "refined", "failed": the spellings of report.json and the API.
+const char* ImageStatusName(ImageStatus status);
+// Throws limner::Error naming any other spelling.
+ImageStatus ParseImageStatus(const std::string& name);
+
 struct ImageResult {
   std::string name;
   std::string camera;
-  std::string status = "coarse";  // "refined" | "coarse" | "failed"
-  std::string message;            // why refinement was rejected or the job failed
+  ImageStatus status = ImageStatus::kCoarse;
+  std::string message;  // why refinement was rejected or the job failed
   bool refine_attempted = false;
   AlignResult alignment;  // meaningful when refine_attempted
   bool joint_attempted = false;

@@ -17,8 +17,8 @@ nlohmann::json PoseJson(const Rigid3d& pose) {
 
 // What the refinement saw and decided, so a rejected one can be diagnosed.
 nlohmann::json AlignmentJson(const AlignResult& a) {
-  nlohmann::json j = {{"status", a.status},
-                      {"method", a.method},
+  nlohmann::json j = {{"status", a.refined ? "refined" : "coarse"},
+                      {"method", AlignMethodName(a.method)},
                       {"reason", a.reason},
                       {"reprojection_error_px", a.reprojection_error_px},
                       {"score_before", a.score_before},
@@ -96,7 +96,7 @@ std::string ImageResultToJson(const ImageResult& r) {
   const AlignResult& a = r.alignment;
   nlohmann::json j = {{"name", r.name},
                       {"camera", r.camera},
-                      {"status", r.status},
+                      {"status", ImageStatusName(r.status)},
                       {"message", r.message},
                       {"refine_attempted", r.refine_attempted},
                       {"world_from_camera", ExactPose(r.world_from_camera)},
@@ -126,7 +126,7 @@ ImageResult ImageResultFromJson(const std::string& text, const std::string& sour
     const nlohmann::json j = nlohmann::json::parse(text);
     r.name = j.at("name").get<std::string>();
     r.camera = j.at("camera").get<std::string>();
-    r.status = j.at("status").get<std::string>();
+    r.status = ParseImageStatus(j.at("status").get<std::string>());
     r.message = j.at("message").get<std::string>();
     r.refine_attempted = j.at("refine_attempted").get<bool>();
     r.world_from_camera = PoseFromExact(j.at("world_from_camera"));
@@ -138,10 +138,10 @@ ImageResult ImageResultFromJson(const std::string& text, const std::string& sour
     const nlohmann::json& aj = j.at("alignment");
     AlignResult& a = r.alignment;
     a.world_from_camera = PoseFromExact(aj.at("world_from_camera"));
-    a.status = aj.at("status").get<std::string>();
+    a.refined = aj.at("status").get<std::string>() == "refined";
     a.reason = aj.at("reason").get<std::string>();
     // Reports from before the road fallback refined by edges only.
-    a.method = aj.value("method", a.status == "refined" ? "edges" : "");
+    a.method = ParseAlignMethod(aj.value("method", a.refined ? "edges" : ""));
     if (aj.contains("road")) {
       const nlohmann::json& q = aj.at("road");
       a.road_tried = true;
@@ -211,7 +211,7 @@ std::string ReportToJson(const ColorizeResult& result) {
   for (const ImageResult& r : result.images) {
     nlohmann::json j = {{"name", r.name},
                         {"camera", r.camera},
-                        {"status", r.status},
+                        {"status", ImageStatusName(r.status)},
                         {"T_world_camera", PoseJson(r.world_from_camera)},
                         {"T_world_camera_coarse", PoseJson(r.world_from_camera_coarse)},
                         {"reprojection_error_px", r.reprojection_error_px},

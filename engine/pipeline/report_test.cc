@@ -14,13 +14,13 @@ ImageResult RoadResult() {
   ImageResult r;
   r.name = "frame.jpg";
   r.camera = "cam";
-  r.status = "refined";
+  r.status = ImageStatus::kRefined;
   r.refine_attempted = true;
   r.world_from_camera =
       Rigid3d(Eigen::Quaterniond(Eigen::AngleAxisd(0.1, Eigen::Vector3d::UnitY())),
               Eigen::Vector3d(1, 2, 3));
-  r.alignment.status = "refined";
-  r.alignment.method = "road";
+  r.alignment.refined = true;
+  r.alignment.method = AlignMethod::kRoad;
   r.alignment.world_from_camera = r.world_from_camera;
   r.alignment.road_tried = true;
   RoadStructureResult& q = r.alignment.road;
@@ -43,7 +43,7 @@ ImageResult RoadResult() {
 TEST(ReportJson, KeepsTheRoadFallbacksFigures) {
   const ImageResult r = RoadResult();
   const ImageResult back = ImageResultFromJson(ImageResultToJson(r), "test");
-  EXPECT_EQ(back.alignment.method, "road");
+  EXPECT_EQ(back.alignment.method, AlignMethod::kRoad);
   ASSERT_TRUE(back.alignment.road_tried);
   const RoadStructureResult& q = back.alignment.road;
   EXPECT_TRUE(q.accepted);
@@ -62,10 +62,10 @@ TEST(ReportJson, ReadsResultsFromBeforeTheFallback) {
   j["alignment"].erase("method");
   j["alignment"].erase("road");
   const ImageResult back = ImageResultFromJson(j.dump(), "old");
-  EXPECT_EQ(back.alignment.method, "edges");  // refined then meant the edge stages
+  EXPECT_EQ(back.alignment.method, AlignMethod::kEdges);  // refined then meant the edge stages
   EXPECT_FALSE(back.alignment.road_tried);
   j["alignment"]["status"] = "coarse";
-  EXPECT_EQ(ImageResultFromJson(j.dump(), "old").alignment.method, "");
+  EXPECT_EQ(ImageResultFromJson(j.dump(), "old").alignment.method, AlignMethod::kNone);
 }
 
 }  // namespace

@@ -251,18 +251,18 @@ std::vector<AlignEvalRow> EvaluateAlignmentOnBundle(const std::string& dir,
     }
     if (log) {
       const AlignResult& r = row.result;
-      *log << std::fixed << std::setprecision(3) << im.name << " " << r.status << " rot "
-           << row.rot_before_deg << " -> " << row.rot_after_deg << " deg, trans "
-           << row.trans_before_m << " -> " << row.trans_after_m << " m, disp " << row.disp_before_px
-           << " -> " << row.disp_after_px << " px | reproj " << r.reprojection_error_px << " score "
-           << r.score_before << " -> " << r.score_after << " edges " << r.edge_points << " (d "
-           << r.depth_edge_points << ", i " << r.intensity_edge_points << ") img_edges "
-           << r.image_edge_pixels << " inl " << r.inlier_fraction << " nid " << r.nid_before
-           << " -> " << r.nid_after << " cond " << std::setprecision(6) << r.condition
-           << std::setprecision(1) << " | " << r.time_ms << " ms (edges " << r.time_edges_ms
-           << ", search " << r.time_search_ms << ", refine " << r.time_refine_ms << ", nid "
-           << r.time_nid_ms << "/" << r.nid_evaluations << ") scene " << scene.size()
-           << (r.reason.empty() ? "" : " | " + r.reason);
+      *log << std::fixed << std::setprecision(3) << im.name << " "
+           << (r.refined ? "refined" : "coarse") << " rot " << row.rot_before_deg << " -> "
+           << row.rot_after_deg << " deg, trans " << row.trans_before_m << " -> "
+           << row.trans_after_m << " m, disp " << row.disp_before_px << " -> " << row.disp_after_px
+           << " px | reproj " << r.reprojection_error_px << " score " << r.score_before << " -> "
+           << r.score_after << " edges " << r.edge_points << " (d " << r.depth_edge_points << ", i "
+           << r.intensity_edge_points << ") img_edges " << r.image_edge_pixels << " inl "
+           << r.inlier_fraction << " nid " << r.nid_before << " -> " << r.nid_after << " cond "
+           << std::setprecision(6) << r.condition << std::setprecision(1) << " | " << r.time_ms
+           << " ms (edges " << r.time_edges_ms << ", search " << r.time_search_ms << ", refine "
+           << r.time_refine_ms << ", nid " << r.time_nid_ms << "/" << r.nid_evaluations
+           << ") scene " << scene.size() << (r.reason.empty() ? "" : " | " + r.reason);
       if (r.road_tried) {
         const RoadStructureResult& q = r.road;
         *log << std::setprecision(3) << " | road " << (q.accepted ? "accepted" : "rejected")

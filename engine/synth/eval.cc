@@ -9,6 +9,7 @@
 
 #include "engine/color/scoring.h"
 #include "engine/core/check.h"
+#include "engine/core/stats.h"
 #include "engine/io/bundle.h"
 #include "engine/io/ply_io.h"
 #include "engine/io/point_reader.h"
@@ -23,13 +24,6 @@ double Percentile(std::vector<uint16_t> v, double q) {
   const size_t k = std::min(v.size() - 1, static_cast<size_t>(q * v.size()));
   std::nth_element(v.begin(), v.begin() + k, v.end());
   return v[k];
-}
-
-double Median(std::vector<double> v) {
-  if (v.empty()) return 0;
-  std::sort(v.begin(), v.end());
-  const size_t n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
 }
 
 // Mean pixel displacement between the projections of the points the

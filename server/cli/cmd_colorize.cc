@@ -213,8 +213,8 @@ void RunColorize(const ColorizeArgs& args) {
           ++done;
           computed += !resumed[i];
           say("colorize: image " + std::to_string(done) + "/" + std::to_string(num_images) + " " +
-              entry.name + ": " + images[i].status +
-              (images[i].alignment.method == "road" ? " (road fallback)" : "") + ", " +
+              entry.name + ": " + ImageStatusName(images[i].status) +
+              (images[i].alignment.method == AlignMethod::kRoad ? " (road fallback)" : "") + ", " +
               std::to_string(images[i].candidates) + " candidates" +
               (resumed[i] ? " (resumed)" : ""));
         }

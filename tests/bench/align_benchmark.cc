@@ -63,7 +63,7 @@ void BM_AlignImage(benchmark::State& state) {
   state.counters["nid_ms"] = nid / n;
   state.counters["total_ms"] = total / n;
   state.counters["edge_points"] = r.edge_points;
-  state.counters["refined"] = r.status == "refined";
+  state.counters["refined"] = r.refined;
   state.counters["rot_err_deg"] =
       RotationDistanceDeg(r.world_from_camera.rotation, s.world_from_camera.rotation);
   state.counters["trans_err_m"] =
@@ -164,8 +164,8 @@ int RunBundle(int argc, char** argv) {
   std::vector<double> rot, trans, disp, ms;
   int refined = 0, good = 0;
   for (const AlignEvalRow& r : rows) {
-    refined += r.result.status == "refined";
-    good += r.result.status == "refined" && r.rot_after_deg <= 0.3;
+    refined += r.result.refined;
+    good += r.result.refined && r.rot_after_deg <= 0.3;
     rot.push_back(r.rot_after_deg), trans.push_back(r.trans_after_m);
     disp.push_back(r.disp_after_px), ms.push_back(r.result.time_ms);
   }
@@ -195,15 +195,17 @@ int RunBundle(int argc, char** argv) {
       const AlignEvalRow& r = rows[k];
       std::string reason;
       for (char c : r.result.reason) reason += (c == '"' || c == '\\') ? '\'' : c;
-      j << (k ? ", " : "") << "{\"name\": \"" << r.name << "\", \"status\": \"" << r.result.status
-        << "\", \"reason\": \"" << reason << "\", \"rotation_error_deg\": " << r.rot_after_deg
+      j << (k ? ", " : "") << "{\"name\": \"" << r.name << "\", \"status\": \""
+        << (r.result.refined ? "refined" : "coarse") << "\", \"reason\": \"" << reason
+        << "\", \"rotation_error_deg\": " << r.rot_after_deg
         << ", \"rotation_error_before_deg\": " << r.rot_before_deg
         << ", \"translation_error_m\": " << r.trans_after_m
         << ", \"displacement_px\": " << r.disp_after_px
         << ", \"displacement_before_px\": " << r.disp_before_px << ", \"error_rot_cam_deg\": ["
         << r.error_rot_cam_deg.x() << ", " << r.error_rot_cam_deg.y() << ", "
         << r.error_rot_cam_deg.z() << "]"
-        << ", \"time_ms\": " << r.result.time_ms << ", \"method\": \"" << r.result.method << "\"";
+        << ", \"time_ms\": " << r.result.time_ms << ", \"method\": \""
+        << AlignMethodName(r.result.method) << "\"";
       if (r.has_compare)
         j << ", \"compare\": {\"rotation_deg\": " << r.rot_to_compare_deg
           << ", \"displacement_px\": " << r.disp_to_compare_px
