@@ -1,6 +1,8 @@
 #include "service/catalog.h"
 
-namespace limner::storage {
+namespace limner::service {
+// The service layer is built on the tile store's types.
+using namespace storage;  // NOLINT(build/namespaces)
 namespace {
 
 SessionRow ReadSession(Statement& s) {
@@ -173,4 +175,4 @@ std::vector<ImageRow> Catalog::ListImages(const std::string& session) {
   return out;
 }
 
-}  // namespace limner::storage
+}  // namespace limner::service

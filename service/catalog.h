@@ -10,7 +10,7 @@
 
 #include "storage/sqlite_db.h"
 
-namespace limner::storage {
+namespace limner::service {
 
 struct SessionRow {
   std::string id;
@@ -43,7 +43,7 @@ struct ImageRow {
 
 class Catalog {
  public:
-  explicit Catalog(Database& db);
+  explicit Catalog(storage::Database& db);
 
   void CreateSession(const SessionRow& row);
   std::optional<SessionRow> FindSession(const std::string& id);
@@ -63,7 +63,7 @@ class Catalog {
   std::vector<ImageRow> ListImages(const std::string& session);      // by seq
 
  private:
-  Database& db_;
+  storage::Database& db_;
 };
 
-}  // namespace limner::storage
+}  // namespace limner::service

@@ -3,7 +3,11 @@
 #include <algorithm>
 #include <chrono>
 
-namespace limner::storage {
+#include "storage/errors.h"
+
+namespace limner::service {
+// The service layer is built on the tile store's types.
+using namespace storage;  // NOLINT(build/namespaces)
 namespace {
 
 double Now() {
@@ -19,10 +23,10 @@ JobRow ReadJob(Statement& s) {
   j.id = s.ColumnInt(0);
   j.session = s.ColumnText(1);
   j.run = s.ColumnInt(2);
-  j.kind = s.ColumnText(3);
+  j.kind = ParseJobKind(s.ColumnText(3));
   j.image = s.ColumnText(4);
   j.image_index = s.ColumnInt(5);
-  j.state = s.ColumnText(6);
+  j.state = ParseJobState(s.ColumnText(6));
   j.progress = s.ColumnDouble(7);
   j.error = s.ColumnText(8);
   j.attempts = s.ColumnInt(9);
@@ -33,6 +37,34 @@ JobRow ReadJob(Statement& s) {
 }
 
 }  // namespace
+
+const char* JobKindName(JobKind kind) { return kind == JobKind::kMerge ? "merge" : "image"; }
+
+const char* JobStateName(JobState state) {
+  switch (state) {
+    case JobState::kRunning:
+      return "running";
+    case JobState::kDone:
+      return "done";
+    case JobState::kFailed:
+      return "failed";
+    case JobState::kQueued:
+      break;
+  }
+  return "queued";
+}
+
+JobKind ParseJobKind(const std::string& name) {
+  if (name == "image") return JobKind::kImage;
+  if (name == "merge") return JobKind::kMerge;
+  throw InternalError("jobs table: unknown kind '" + name + "'");
+}
+
+JobState ParseJobState(const std::string& name) {
+  for (JobState s : {JobState::kQueued, JobState::kRunning, JobState::kDone, JobState::kFailed})
+    if (name == JobStateName(s)) return s;
+  throw InternalError("jobs table: unknown state '" + name + "'");
+}
 
 JobQueue::JobQueue(Database& db) : db_(db) {
   Transaction t(db_);
@@ -123,7 +155,8 @@ void JobQueue::Finish(int64_t id, const std::string& error) {
     Statement s(db_,
                 "UPDATE jobs SET state = ?, error = ?, progress = 1, finished = ? "
                 "WHERE id = ? AND state = 'running'");
-    s.Bind(1, std::string(error.empty() ? "done" : "failed")).Bind(2, error).Bind(3, Now());
+    const JobState state = error.empty() ? JobState::kDone : JobState::kFailed;
+    s.Bind(1, std::string(JobStateName(state))).Bind(2, error).Bind(3, Now());
     s.Bind(4, id).Run();
   }
   // A finished image job may make its run's merge job claimable.
@@ -160,12 +193,21 @@ JobCounts JobQueue::Count(const std::string& session) {
   s.Bind(1, session);
   JobCounts c;
   while (s.Step()) {
-    const std::string state = s.ColumnText(0);
     const int64_t n = s.ColumnInt(1);
-    if (state == "queued") c.queued = n;
-    if (state == "running") c.running = n;
-    if (state == "done") c.done = n;
-    if (state == "failed") c.failed = n;
+    switch (ParseJobState(s.ColumnText(0))) {
+      case JobState::kQueued:
+        c.queued = n;
+        break;
+      case JobState::kRunning:
+        c.running = n;
+        break;
+      case JobState::kDone:
+        c.done = n;
+        break;
+      case JobState::kFailed:
+        c.failed = n;
+        break;
+    }
   }
   return c;
 }
@@ -175,4 +217,4 @@ bool JobQueue::Busy(const std::string& session) {
   return c.queued + c.running > 0;
 }
 
-}  // namespace limner::storage
+}  // namespace limner::service

@@ -13,16 +13,25 @@
 
 #include "storage/sqlite_db.h"
 
-namespace limner::storage {
+namespace limner::service {
+
+enum class JobKind { kImage, kMerge };
+enum class JobState { kQueued, kRunning, kDone, kFailed };
+// The spellings of the jobs table and the API: "image", "merge"; "queued",
+// "running", "done", "failed". Parse* throw InternalError on others.
+const char* JobKindName(JobKind kind);
+const char* JobStateName(JobState state);
+JobKind ParseJobKind(const std::string& name);
+JobState ParseJobState(const std::string& name);
 
 struct JobRow {
   int64_t id = 0;
   std::string session;
   int64_t run = 0;
-  std::string kind;   // "image" | "merge"
+  JobKind kind = JobKind::kImage;
   std::string image;  // file name, "" for merge
   int64_t image_index = -1;
-  std::string state;  // "queued" | "running" | "done" | "failed"
+  JobState state = JobState::kQueued;
   double progress = 0;
   std::string error;
   int64_t attempts = 0;
@@ -36,7 +45,7 @@ struct JobCounts {
 
 class JobQueue {
  public:
-  explicit JobQueue(Database& db);
+  explicit JobQueue(storage::Database& db);
 
   // After a crash: jobs left `running` go back to `queued`. Returns how many.
   int64_t RequeueRunning();
@@ -56,10 +65,10 @@ class JobQueue {
 
  private:
   std::optional<JobRow> TryClaim();
-  Database& db_;
+  storage::Database& db_;
   std::mutex wait_mutex_;
   std::condition_variable wake_;
   uint64_t generation_ = 0;
 };
 
-}  // namespace limner::storage
+}  // namespace limner::service

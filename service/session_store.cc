@@ -25,8 +25,8 @@
 #include "engine/io/pose_io.h"
 #include "engine/pipeline/pipeline.h"
 #include "engine/pipeline/report.h"
-#include "service/coloring_session.h"
-#include "service/joint_stage_store.h"
+#include "service/coloring_run.h"
+#include "service/store_colorizer.h"
 #include "storage/candidate_spill.h"
 #include "storage/errors.h"
 #include "storage/store_nearest.h"
@@ -34,7 +34,9 @@
 #include "storage/tile_store.h"
 #include "storage/viewer/tile_server.h"
 
-namespace limner::storage {
+namespace limner::service {
+// The service layer is built on the tile store's types.
+using namespace storage;  // NOLINT(build/namespaces)
 
 namespace fs = std::filesystem;
 using nlohmann::json;
@@ -43,9 +45,9 @@ using nlohmann::json;
 // The store is opened with one run's engine options; a job of another run
 // reopens it.
 struct SessionData {
-  std::mutex mutex;                           // guards opening below
-  std::shared_ptr<ColoringSession> coloring;  // shared: a reopen never pulls it from a user
-  int64_t run = -1;                           // whose options `coloring` was opened with
+  std::mutex mutex;                          // guards opening below
+  std::shared_ptr<StoreColorizer> coloring;  // shared: a reopen never pulls it from a user
+  int64_t run = -1;                          // whose options `coloring` was opened with
   std::atomic<size_t> bytes{0};
   uint64_t last_used = 0;
 };
@@ -154,6 +156,13 @@ std::map<std::string, Camera> LoadCameras(const std::string& dir) {
   return cameras;
 }
 
+// The coloring run of one run directory: the manifest's images with the
+// session's cameras as they are now.
+ColoringRun OpenRun(StoreColorizer* colorizer, const std::string& run_dir,
+                    const std::string& session_dir, std::vector<BundleImage> images) {
+  return ColoringRun(colorizer, run_dir, std::move(images), LoadCameras(session_dir + "/cameras"));
+}
+
 std::string MapFile(const std::string& dir, const std::string& format) {
   return dir + "/map." + format;
 }
@@ -216,7 +225,7 @@ void SessionStore::WorkerLoop() {
     const auto t0 = std::chrono::steady_clock::now();
     std::string error;
     try {
-      if (job->kind == "merge")
+      if (job->kind == JobKind::kMerge)
         RunMergeJob(*job);
       else
         RunImageJob(*job);
@@ -231,7 +240,7 @@ void SessionStore::WorkerLoop() {
     ReplaceAll(&error, SessionDir(job->session) + "/", "");
     try {
       queue_->Finish(job->id, error);
-      if (job->kind == "merge" && !error.empty())
+      if (job->kind == JobKind::kMerge && !error.empty())
         catalog_->SetResult(job->session, "failed", error, 0);
     } catch (const std::exception& e) {
       Log(std::string("job queue: ") + e.what());
@@ -240,7 +249,7 @@ void SessionStore::WorkerLoop() {
         std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     char line[512];
     std::snprintf(line, sizeof(line), "job %lld session=%s kind=%s image=%s state=%s ms=%.0f%s%s",
-                  static_cast<long long>(job->id), job->session.c_str(), job->kind.c_str(),
+                  static_cast<long long>(job->id), job->session.c_str(), JobKindName(job->kind),
                   job->image.c_str(), error.empty() ? "done" : "failed", ms,
                   error.empty() ? "" : " error=", error.substr(0, 300).c_str());
     Log(line);
@@ -688,28 +697,19 @@ std::string SessionStore::StartProcessing(const std::string& sid, bool refine,
 }
 
 void SessionStore::RunImageJob(const JobRow& job) {
-  const std::string run_dir = RunDir(job.session, job.run);
-  const Manifest m = ReadManifest(run_dir + "/manifest.json");
+  const Manifest m = ReadManifest(RunDir(job.session, job.run) + "/manifest.json");
   LIMNER_CHECK(job.image_index >= 0 && static_cast<size_t>(job.image_index) < m.images.size(),
                "job names image " << job.image_index << " of " << m.images.size());
-  const BundleImage& entry = m.images[job.image_index];
-  const std::map<std::string, Camera> cameras = LoadCameras(SessionDir(job.session) + "/cameras");
-  LIMNER_CHECK(cameras.count(entry.camera), "unknown camera '" << entry.camera << "'");
   std::shared_ptr<SessionData> data = Data(job.session);
-  const std::shared_ptr<ColoringSession> session = OpenStore(job.session, job.run, data.get());
-  ColoringSession& coloring = *session;
+  const std::shared_ptr<StoreColorizer> colorizer = OpenStore(job.session, job.run, data.get());
   queue_->SetProgress(job.id, 0.1);  // store open: the scene, alignment and coloring follow
-  // Candidates stream into the spill strip by strip: a job never holds an
-  // image's whole list.
-  CandidateSpillWriter spill(run_dir + "/img-" + std::to_string(job.image_index) + ".cand");
-  const ImageResult r =
-      coloring.RunImage(entry, cameras.at(entry.camera), job.image_index, spill.sink());
+  OpenRun(colorizer.get(), RunDir(job.session, job.run), SessionDir(job.session), m.images)
+      .RunImage(job.image_index);
   queue_->SetProgress(job.id, 0.9);
-  spill.Commit(r);
 }
 
-std::shared_ptr<ColoringSession> SessionStore::OpenStore(const std::string& sid, int64_t run,
-                                                         SessionData* data) {
+std::shared_ptr<StoreColorizer> SessionStore::OpenStore(const std::string& sid, int64_t run,
+                                                        SessionData* data) {
   std::lock_guard<std::mutex> lock(data->mutex);
   if (data->coloring && (run < 0 || data->run == run)) return data->coloring;
   const SessionRow row = RequireSession(sid);
@@ -728,7 +728,7 @@ std::shared_ptr<ColoringSession> SessionStore::OpenStore(const std::string& sid,
   const PrepareStoreResult prepared = PrepareColoringStore(MapFile(SessionDir(sid), row.map_format),
                                                            TileStoreDir(sid), options, prepare);
   data->coloring.reset();  // its cache's memory goes before the new one's
-  data->coloring = std::make_shared<ColoringSession>(TileStoreDir(sid), options, SessionCacheMb());
+  data->coloring = std::make_shared<StoreColorizer>(TileStoreDir(sid), options, SessionCacheMb());
   data->coloring->set_normals_ms(prepared.normals_seconds * 1e3);
   data->run = run;
   data->bytes = SessionCacheMb() << 20;
@@ -745,34 +745,27 @@ void SessionStore::RunMergeJob(const JobRow& job) {
   const Manifest m = ReadManifest(run_dir + "/manifest.json");
   std::map<int64_t, JobRow> image_jobs;
   for (const JobRow& j : queue_->List(job.session))
-    if (j.kind == "image" && j.run == job.run) image_jobs[j.image_index] = j;
+    if (j.kind == JobKind::kImage && j.run == job.run) image_jobs[j.image_index] = j;
   std::shared_ptr<SessionData> data = Data(job.session);
-  const std::shared_ptr<ColoringSession> session = OpenStore(job.session, job.run, data.get());
-  ColoringSession& coloring = *session;
+  const std::shared_ptr<StoreColorizer> colorizer = OpenStore(job.session, job.run, data.get());
+  ColoringRun run = OpenRun(colorizer.get(), run_dir, SessionDir(job.session), m.images);
   std::vector<ImageResult> images(m.images.size());
-  auto spill = [&](size_t i) { return run_dir + "/img-" + std::to_string(i) + ".cand"; };
   for (size_t i = 0; i < m.images.size(); ++i) {
     auto it = image_jobs.find(static_cast<int64_t>(i));
     if (it == image_jobs.end()) throw InternalError("merge: no job for image " + std::to_string(i));
-    if (it->second.state == "failed")
-      images[i] = FailedImageResult(m.images[i], it->second.error);
-    else
-      ReadCandidateSpill(spill(i), &images[i], nullptr);
+    std::optional<ImageResult> spilled;
+    if (it->second.state != JobState::kFailed) spilled = run.SpilledImage(i);
+    if (it->second.state != JobState::kFailed && !spilled)
+      throw InternalError("merge: image " + std::to_string(i) + " has no result");
+    images[i] = spilled ? std::move(*spilled) : FailedImageResult(m.images[i], it->second.error);
   }
-  const std::map<std::string, Camera> cameras = LoadCameras(SessionDir(job.session) + "/cameras");
-  const StoreJointStage joint = RunJointStageOnStore(
-      coloring, m.images, cameras, spill,
-      [&](size_t i) { return run_dir + "/joint-" + std::to_string(i) + ".cand"; }, options_.threads,
-      &images);
-  queue_->SetProgress(job.id, 0.4);
-  ColoringSummary summary = coloring.Finish(&images, SpillFileLoader(joint.spill_for_finish));
-  summary.joint_ms = joint.ms;
-  queue_->SetProgress(job.id, 0.6);
-  coloring.WriteColoredPly(run_dir + "/colored.ply");
+  queue_->SetProgress(job.id, 0.2);
+  const RunSummary summary =
+      run.Finish(&images, {run_dir + "/colored.ply", run_dir + "/report.json"}, options_.threads,
+                 [&](const JointStepSummary&) { queue_->SetProgress(job.id, 0.4); });
   queue_->SetProgress(job.id, 0.9);
-  WriteReport(run_dir + "/report.json", ToReportResult(images, summary));
   BuildNodeFiles(TileStoreDir(job.session));  // viewers' coarse nodes: no tile reads per request
-  catalog_->SetResult(job.session, "done", "", static_cast<int64_t>(summary.colored));
+  catalog_->SetResult(job.session, "done", "", static_cast<int64_t>(summary.coloring.colored));
   // Earlier runs' outputs are superseded now; keeping them would grow the
   // data dir by a map's candidates per re-process.
   std::error_code ec;
@@ -788,15 +781,15 @@ std::string SessionStore::JobsJson(const std::string& sid) {
   json jobs = json::array();
   for (const JobRow& j : queue_->List(sid)) {
     json o = {{"id", j.id},
-              {"kind", j.kind},
-              {"state", j.state},
+              {"kind", JobKindName(j.kind)},
+              {"state", JobStateName(j.state)},
               {"progress", j.progress},
               {"run", j.run},
               {"attempts", j.attempts},
               {"created", j.created},
               {"started", j.started},
               {"finished", j.finished}};
-    if (j.kind == "image") {
+    if (j.kind == JobKind::kImage) {
       o["image"] = j.image;
       o["image_index"] = j.image_index;
     }
@@ -814,7 +807,7 @@ std::string SessionStore::ImagesJson(const std::string& sid) {
   // Not merged yet: the uploaded images with their job states.
   std::map<std::string, std::string> states;
   for (const JobRow& j : queue_->List(sid))
-    if (j.kind == "image") states[j.image] = j.state;
+    if (j.kind == JobKind::kImage) states[j.image] = JobStateName(j.state);
   json images = json::array();
   for (const ImageRow& im : catalog_->ListImages(sid)) {
     json o = {
@@ -872,8 +865,8 @@ std::string SessionStore::ProvenanceJson(const std::string& sid, uint64_t index)
   if (row.result != "done" || !fs::is_regular_file(run_dir + "/report.json", ec))
     throw Conflict("session '" + sid + "' has no colored map yet: POST process and wait");
   std::shared_ptr<SessionData> data = Data(sid);
-  const std::shared_ptr<ColoringSession> session = OpenStore(sid, -1, data.get());
-  const ColoringSession& coloring = *session;
+  const std::shared_ptr<StoreColorizer> session = OpenStore(sid, -1, data.get());
+  const StoreColorizer& coloring = *session;
   const uint64_t num_points = coloring.points();
   if (index >= num_points)
     throw NotFound("point " + std::to_string(index) + " not found: the map has " +
@@ -917,8 +910,8 @@ std::string SessionStore::NearestJson(const std::string& sid, double x, double y
   const SessionRow row = RequireSession(sid);
   if (row.map_format.empty()) throw Conflict("session '" + sid + "' has no map yet");
   std::shared_ptr<SessionData> data = Data(sid);
-  const std::shared_ptr<ColoringSession> session = OpenStore(sid, -1, data.get());
-  const ColoringSession& coloring = *session;
+  const std::shared_ptr<StoreColorizer> session = OpenStore(sid, -1, data.get());
+  const StoreColorizer& coloring = *session;
   const NearestPoint n = FindNearestPoint(coloring.store(), coloring.cache(), {x, y, z});
   return json{{"source_index", n.source_index},
               {"position", {n.position.x(), n.position.y(), n.position.z()}},
@@ -932,7 +925,7 @@ SessionStore::CacheTotals SessionStore::TileCacheTotals() {
   CacheTotals total;
   std::lock_guard<std::mutex> lock(cache_mutex_);
   for (const auto& [sid, data] : cache_) {
-    std::shared_ptr<ColoringSession> coloring;
+    std::shared_ptr<StoreColorizer> coloring;
     {
       std::lock_guard<std::mutex> data_lock(data->mutex);
       coloring = data->coloring;
@@ -951,4 +944,4 @@ int64_t SessionStore::PointsColored() {
   return n;
 }
 
-}  // namespace limner::storage
+}  // namespace limner::service

@@ -28,7 +28,7 @@
 #include "service/job_queue.h"
 #include "storage/sqlite_db.h"
 
-namespace limner::storage {
+namespace limner::service {
 
 struct StoreOptions {
   std::string data_dir;
@@ -38,7 +38,7 @@ struct StoreOptions {
 };
 
 struct SessionData;  // the opened tile store (session_store.cc)
-class ColoringSession;
+class StoreColorizer;
 
 class SessionStore {
  public:
@@ -118,8 +118,7 @@ class SessionStore {
   void DropData(const std::string& sid);
   // The session's tile store opened with run `run`'s options (-1: any run,
   // the last run's options if it must be opened), prepared if needed.
-  std::shared_ptr<ColoringSession> OpenStore(const std::string& sid, int64_t run,
-                                             SessionData* data);
+  std::shared_ptr<StoreColorizer> OpenStore(const std::string& sid, int64_t run, SessionData* data);
   size_t SessionCacheMb() const;
   void WorkerLoop();
   void RunImageJob(const JobRow& job);
@@ -128,7 +127,7 @@ class SessionStore {
   void Log(const std::string& line) const;
 
   StoreOptions options_;
-  std::unique_ptr<Database> db_;
+  std::unique_ptr<storage::Database> db_;
   std::unique_ptr<Catalog> catalog_;
   std::unique_ptr<JobQueue> queue_;
   std::mutex cache_mutex_;
@@ -141,4 +140,4 @@ class SessionStore {
   int lock_fd_ = -1;
 };
 
-}  // namespace limner::storage
+}  // namespace limner::service

@@ -38,7 +38,7 @@ class CandidateSpillWriter {
 
   // One run, sorted by point (CandidateSink's contract).
   void AddRun(const CandidateList& run);
-  // AddRun as RunImageJob's / ColoringSession::RunImage's sink.
+  // AddRun as RunImageJob's / StoreColorizer::RunImage's sink.
   CandidateSink sink();
   uint64_t size() const { return total_; }
   // Throws InternalError when result.candidates is not the number added.

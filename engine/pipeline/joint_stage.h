@@ -4,7 +4,7 @@
 //     -> RunJointStage: samples of the shared points from the jobs'
 //        candidates, every image's gray, one joint solve, updated results
 //     -> RecolorImageJob for each image the stage moved
-//     -> FinishSession / ColoringSession::Finish.
+//     -> FinishSession / StoreColorizer::Finish.
 // The in-memory path and the tile store run it alike; only where the
 // candidates come from and where the recolored ones go differ.
 #pragma once

@@ -224,12 +224,12 @@ int Run(const Flags& flags) {
   int port = 0;
   SplitListen(flags.listen, &host, &port);
 
-  storage::StoreOptions store_options;
+  service::StoreOptions store_options;
   store_options.data_dir = flags.data;
   store_options.cache_mb = flags.cache_mb;
   store_options.threads = flags.threads;
   store_options.log = [](const std::string& line) { LogLine(Timestamp() + " " + line); };
-  storage::SessionStore store(store_options);
+  service::SessionStore store(store_options);
   Metrics metrics;
   context.store = &store;
   context.metrics = &metrics;

@@ -11,7 +11,7 @@
 namespace limner::daemon {
 
 struct DaemonContext {
-  storage::SessionStore* store = nullptr;
+  service::SessionStore* store = nullptr;
   Metrics* metrics = nullptr;
   uint64_t max_map_bytes = 0;    // PUT map
   uint64_t max_image_bytes = 0;  // PUT images/{filename}

@@ -111,7 +111,7 @@ void AddSystemRoutes(Router& router, DaemonContext& ctx) {
                     const httplib::ContentReader*) { SendJson(res, 200, R"({"status":"ok"})"); };
   auto metrics = [&ctx](const httplib::Request&, httplib::Response& res,
                         const httplib::ContentReader*) {
-    const storage::JobCounts c = ctx.store->AllJobCounts();
+    const service::JobCounts c = ctx.store->AllJobCounts();
     std::vector<std::pair<std::string, double>> gauges = {
         {"limnerd_jobs{state=\"queued\"}", double(c.queued)},
         {"limnerd_jobs{state=\"running\"}", double(c.running)},
@@ -119,7 +119,7 @@ void AddSystemRoutes(Router& router, DaemonContext& ctx) {
         {"limnerd_jobs{state=\"failed\"}", double(c.failed)},
         {"limnerd_points_colored", double(ctx.store->PointsColored())},
         {"limnerd_sessions", double(ctx.store->SessionNames().size())}};
-    const storage::SessionStore::CacheTotals cache = ctx.store->TileCacheTotals();
+    const service::SessionStore::CacheTotals cache = ctx.store->TileCacheTotals();
     gauges.push_back({"limnerd_tile_cache_hits", double(cache.hits)});
     gauges.push_back({"limnerd_tile_cache_misses", double(cache.misses)});
     gauges.push_back({"limnerd_tile_cache_evictions", double(cache.evictions)});
@@ -156,7 +156,7 @@ void AddSystemRoutes(Router& router, DaemonContext& ctx) {
                             const httplib::ContentReader*) {
                const std::string name = req.matches[1];
                // Bundler output only: plain names, no way out of the directory.
-               if (ctx.web_dir.empty() || !storage::SessionStore::ValidFileName(name))
+               if (ctx.web_dir.empty() || !service::SessionStore::ValidFileName(name))
                  throw ApiError(404, "not_found", "no asset '" + name + "'");
                const auto payload = assets->Get(ctx.web_dir + "/assets/" + name);
                if (!payload) throw ApiError(404, "not_found", "no asset '" + name + "'");

@@ -41,7 +41,7 @@ namespace {
 // 404.
 class TileServers {
  public:
-  std::shared_ptr<storage::TileServer> Get(storage::SessionStore& sessions,
+  std::shared_ptr<storage::TileServer> Get(service::SessionStore& sessions,
                                            const std::string& sid) {
     {
       std::lock_guard<std::mutex> lock(mutex_);
@@ -370,7 +370,7 @@ void AddTileRoutes(Router& router, DaemonContext& ctx) {
              [&ctx, images](const httplib::Request& req, httplib::Response& res,
                             const httplib::ContentReader*) {
                const std::string name = req.matches[2];
-               if (!storage::SessionStore::ValidFileName(name))
+               if (!service::SessionStore::ValidFileName(name))
                  throw ApiError(400, "bad_name",
                                 "image name '" + name + "' must be a plain file name");
                const double u = NumberParam(req, "u", NAN, -1e6, 1e6);

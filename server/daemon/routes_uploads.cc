@@ -19,7 +19,7 @@ struct UploadFile {
 };
 
 void CheckName(const std::string& what, const std::string& name) {
-  if (!storage::SessionStore::ValidFileName(name))
+  if (!service::SessionStore::ValidFileName(name))
     throw ApiError(400, "bad_name",
                    what + " '" + name +
                        "' must be a plain file name (letters, digits, '.', '_', '-'; no path "
@@ -53,12 +53,12 @@ void AddUploadRoutes(Router& router, DaemonContext& ctx) {
              });
   // The trajectory and the extrinsic guess: small text files, validated and
   // installed by the store.
-  using Install = std::string (storage::SessionStore::*)(const std::string&, const std::string&);
+  using Install = std::string (service::SessionStore::*)(const std::string&, const std::string&);
   for (const auto& [path, install] :
        {std::pair<const char*, Install>{"/api/v1/sessions/{sid}/trajectory",
-                                        &storage::SessionStore::InstallTrajectory},
+                                        &service::SessionStore::InstallTrajectory},
         std::pair<const char*, Install>{"/api/v1/sessions/{sid}/extrinsic",
-                                        &storage::SessionStore::InstallExtrinsic}}) {
+                                        &service::SessionStore::InstallExtrinsic}}) {
     router.Add("PUT", path,
                [&ctx, install = install](const httplib::Request& req, httplib::Response& res,
                                          const httplib::ContentReader* reader) {

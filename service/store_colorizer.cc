@@ -1,4 +1,4 @@
-#include "service/coloring_session.h"
+#include "service/store_colorizer.h"
 
 #include <fcntl.h>
 #include <sys/stat.h>
@@ -29,7 +29,9 @@
 #include "storage/tile_cache.h"
 #include "storage/tile_store.h"
 
-namespace limner::storage {
+namespace limner::service {
+// The service layer is built on the tile store's types.
+using namespace storage;  // NOLINT(build/namespaces)
 namespace fs = std::filesystem;
 namespace {
 
@@ -254,8 +256,8 @@ CandidateLoader InMemoryLoader(const std::vector<CandidateList>* lists) {
   };
 }
 
-ColoringSession::ColoringSession(const std::string& store_dir, const ColorizeOptions& options,
-                                 size_t cache_mb)
+StoreColorizer::StoreColorizer(const std::string& store_dir, const ColorizeOptions& options,
+                               size_t cache_mb)
     : options_(options) {
   options_.Validate();
   store_ = std::make_unique<TileStore>(store_dir);
@@ -268,13 +270,13 @@ ColoringSession::ColoringSession(const std::string& store_dir, const ColorizeOpt
   origin_ = box.isEmpty() ? Eigen::Vector3d::Zero() : MapOrigin(box.min(), box.max());
 }
 
-ColoringSession::~ColoringSession() = default;
+StoreColorizer::~StoreColorizer() = default;
 
-uint64_t ColoringSession::points() const { return store_->point_count(); }
+uint64_t StoreColorizer::points() const { return store_->point_count(); }
 
 template <typename Job>
-ImageResult ColoringSession::RunBounded(const Camera& camera, const Rigid3d& world_from_camera,
-                                        const Job& job) const {
+ImageResult StoreColorizer::RunBounded(const Camera& camera, const Rigid3d& world_from_camera,
+                                       const Job& job) const {
   const StoreSceneSource scenes(*store_, *index_, cache_.get(), origin_);
   const bool huge =
       options_.max_scene_points > 0 &&
@@ -291,30 +293,30 @@ ImageResult ColoringSession::RunBounded(const Camera& camera, const Rigid3d& wor
   return r;
 }
 
-ImageResult ColoringSession::RunImage(const BundleImage& image, const Camera& camera, size_t index,
-                                      CandidateList* candidates) const {
+ImageResult StoreColorizer::RunImage(const BundleImage& image, const Camera& camera, size_t index,
+                                     CandidateList* candidates) const {
   return RunBounded(camera, image.world_from_camera_coarse, [&](const SceneSource& scenes) {
     return RunImageJob(scenes, image, camera, index, options_, candidates);
   });
 }
 
-ImageResult ColoringSession::RunImage(const BundleImage& image, const Camera& camera, size_t index,
-                                      const CandidateSink& sink) const {
+ImageResult StoreColorizer::RunImage(const BundleImage& image, const Camera& camera, size_t index,
+                                     const CandidateSink& sink) const {
   return RunBounded(camera, image.world_from_camera_coarse, [&](const SceneSource& scenes) {
     return RunImageJob(scenes, image, camera, index, options_, sink);
   });
 }
 
-ImageResult ColoringSession::RecolorImage(const BundleImage& image, const Camera& camera,
-                                          size_t index, const ImageResult& result,
-                                          const CandidateSink& sink) const {
+ImageResult StoreColorizer::RecolorImage(const BundleImage& image, const Camera& camera,
+                                         size_t index, const ImageResult& result,
+                                         const CandidateSink& sink) const {
   return RunBounded(camera, result.world_from_camera, [&](const SceneSource& scenes) {
     return RecolorImageJob(scenes, image, camera, index, options_, result, sink);
   });
 }
 
-ColoringSummary ColoringSession::Finish(std::vector<ImageResult>* images,
-                                        const CandidateLoader& load) {
+ColoringSummary StoreColorizer::Finish(std::vector<ImageResult>* images,
+                                       const CandidateLoader& load) {
   const auto t0 = std::chrono::steady_clock::now();
   const size_t num_images = images->size();
   LIMNER_CHECK(num_images < 65535, "at most 65534 images per session");
@@ -431,7 +433,7 @@ ColoringSummary ColoringSession::Finish(std::vector<ImageResult>* images,
   return summary;
 }
 
-void ColoringSession::WriteColoredPly(const std::string& path) const {
+void StoreColorizer::WriteColoredPly(const std::string& path) const {
   const uint64_t n = store_->point_count();
   const std::string header = ColoredPlyHeader(n);
   const std::string tmp = path + ".tmp" + std::to_string(::getpid());
@@ -493,7 +495,7 @@ void ColoringSession::WriteColoredPly(const std::string& path) const {
   }
 }
 
-Provenance ColoringSession::Lookup(uint32_t source_index) const {
+Provenance StoreColorizer::Lookup(uint32_t source_index) const {
   return candidates_->Lookup(source_index);
 }
 
@@ -512,4 +514,4 @@ ColorizeResult ToReportResult(const std::vector<ImageResult>& images,
   return r;
 }
 
-}  // namespace limner::storage
+}  // namespace limner::service

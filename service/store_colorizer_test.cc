@@ -3,7 +3,7 @@
 // pieces it is built from: normalizers fed one image at a time, exposure
 // pairs fed per tile, merged colors re-read in every mode, the candidate
 // spill format, and a colored.ply written per tile.
-#include "service/coloring_session.h"
+#include "service/store_colorizer.h"
 
 #include <gtest/gtest.h>
 #include <unistd.h>
@@ -31,7 +31,9 @@
 #include "tests/support/small_synth.h"
 #include "tests/support/temp_dir.h"
 
-namespace limner::storage {
+namespace limner::service {
+// The service layer is built on the tile store's types.
+using namespace storage;  // NOLINT(build/namespaces)
 namespace {
 
 using limner::testing::TempDir;
@@ -244,7 +246,7 @@ StoreRun RunStore(const Bundle& bundle, const std::string& store_dir,
   PrepareStoreOptions po;
   po.ingest.tile_size_m = 8;  // many tiles, so scenes and points span several
   PrepareColoringStore(bundle.map_path, store_dir, options, po);
-  ColoringSession session(store_dir, options, 8);  // a cache far below the map
+  StoreColorizer session(store_dir, options, 8);  // a cache far below the map
   if (finish_chunk > 0) session.set_finish_chunk(finish_chunk);
   StoreRun run;
   std::vector<CandidateList> spilled(bundle.images.size());
@@ -481,4 +483,4 @@ TEST_F(StoreVsMemory, PrepareIsIdempotentAndResumesNormals) {
 }
 
 }  // namespace
-}  // namespace limner::storage
+}  // namespace limner::service

@@ -4,7 +4,7 @@
 //   PrepareColoringStore(map, dir)     ingest (unless dir already holds a
 //                                      complete store of that map), then the
 //                                      tile normals that are missing
-//   ColoringSession session(dir, ...)  opens the store with a tile cache
+//   StoreColorizer session(dir, ...)  opens the store with a tile cache
 //   session.RunImage(i) on any thread  frustum query -> those tiles through
 //                                      the cache -> Scene -> the engine's
 //                                      per-image stage (RunImageJob)
@@ -36,16 +36,18 @@
 #include "storage/tile_normals.h"
 
 namespace limner::storage {
-
 class TileStore;
 class TileCache;
 class SpatialIndex;
+}  // namespace limner::storage
+
+namespace limner::service {
 
 struct PrepareStoreOptions {
-  IngestOptions ingest;  // tile size, buffers, threads, LOD
+  storage::IngestOptions ingest;  // tile size, buffers, threads, LOD
   // Normals: neighbors from ColorizeOptions::normals are copied in by
   // PrepareColoringStore; halo_m as here.
-  TileNormalOptions normals;
+  storage::TileNormalOptions normals;
   size_t cache_mb = 512;                        // tile cache of the normals stage
   int threads = 0;                              // normals stage; 0 = all cores
   bool progress = false;                        // "colorize: ..." lines on stderr
@@ -82,7 +84,7 @@ struct ColoringSummary {
   std::vector<float> gains;  // per image
   uint64_t points = 0;
   uint64_t colored = 0;
-  double normals_ms = 0;  // copied from ColoringSession::normals_ms()
+  double normals_ms = 0;  // copied from StoreColorizer::normals_ms()
   double images_ms = 0;   // sum of the images' time_ms
   double merge_ms = 0;    // Finish's wall time
   double joint_ms = 0;    // the joint stage's, set by the caller that ran it
@@ -99,20 +101,20 @@ CandidateLoader SpillFileLoader(std::function<std::string(size_t image)> path_of
 // Image i's candidates from (*lists)[i], which must outlive the loader.
 CandidateLoader InMemoryLoader(const std::vector<CandidateList>* lists);
 
-class ColoringSession {
+class StoreColorizer {
  public:
   // store_dir must hold a complete store with normals (PrepareColoringStore).
   // cache_mb bounds the decoded tiles the cache retains.
-  ColoringSession(const std::string& store_dir, const ColorizeOptions& options, size_t cache_mb);
-  ~ColoringSession();
-  ColoringSession(const ColoringSession&) = delete;
-  ColoringSession& operator=(const ColoringSession&) = delete;
+  StoreColorizer(const std::string& store_dir, const ColorizeOptions& options, size_t cache_mb);
+  ~StoreColorizer();
+  StoreColorizer(const StoreColorizer&) = delete;
+  StoreColorizer& operator=(const StoreColorizer&) = delete;
 
   uint64_t points() const;
   const ColorizeOptions& options() const { return options_; }
-  const TileStore& store() const { return *store_; }
-  TileCache* cache() const { return cache_.get(); }
-  CandidateStore& candidate_store() const { return *candidates_; }
+  const storage::TileStore& store() const { return *store_; }
+  storage::TileCache* cache() const { return cache_.get(); }
+  storage::CandidateStore& candidate_store() const { return *candidates_; }
   // Shown as the report's normals time (e.g. PrepareStoreResult's).
   void set_normals_ms(double ms) { normals_ms_ = ms; }
   // Candidates Finish loads at once (36 bytes each, plus about as much for
@@ -151,7 +153,7 @@ class ColoringSession {
   void WriteColoredPly(const std::string& path) const;
 
   // Every candidate of one point and the chosen one (after Finish).
-  Provenance Lookup(uint32_t source_index) const;
+  storage::Provenance Lookup(uint32_t source_index) const;
 
  private:
   // job(scenes) on the store's scenes, holding huge_job_mutex_ exclusively
@@ -162,10 +164,10 @@ class ColoringSession {
                          const Job& job) const;
 
   ColorizeOptions options_;
-  std::unique_ptr<TileStore> store_;
-  std::unique_ptr<SpatialIndex> index_;
-  std::unique_ptr<TileCache> cache_;
-  std::unique_ptr<CandidateStore> candidates_;
+  std::unique_ptr<storage::TileStore> store_;
+  std::unique_ptr<storage::SpatialIndex> index_;
+  std::unique_ptr<storage::TileCache> cache_;
+  std::unique_ptr<storage::CandidateStore> candidates_;
   Eigen::Vector3d origin_ = Eigen::Vector3d::Zero();  // the scenes' origin, as in memory
   double normals_ms_ = 0;
   // Jobs whose scene exceeds options.max_scene_points hold it exclusively:
@@ -180,4 +182,4 @@ class ColoringSession {
 ColorizeResult ToReportResult(const std::vector<ImageResult>& images,
                               const ColoringSummary& summary);
 
-}  // namespace limner::storage
+}  // namespace limner::service
