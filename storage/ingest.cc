@@ -225,91 +225,143 @@ void IngestOptions::Validate() const {
   lod.Validate();
 }
 
-IngestResult IngestMap(const std::string& map_path, const std::string& dir,
-                       const IngestOptions& options) {
-  options.Validate();
-  const auto t0 = Clock::now();
-  IngestResult result;
-  // Open the input first: a bad path should not wipe an existing store.
-  std::unique_ptr<PointReader> reader = OpenPointReader(map_path);
-  const MapHeader header = reader->header();
-  LIMNER_CHECK(
-      header.point_count < (uint64_t{1} << 32),
-      map_path << ": " << header.point_count << " points exceed the 2^32 source_index range");
-  result.has_intensity = header.has_intensity;
+namespace {
 
-  fs::create_directories(dir);
+// The final tiles the read pass's tiles are cut into (ChooseSplitLevel).
+struct SplitPlan {
+  int level = 0;
+  int per_axis = 1;
+  double tile_size = 0;              // final tile edge
+  std::vector<uint32_t> first_tile;  // per slot (+1): the id of its first final tile
+  std::vector<uint64_t> cells;       // per slot: its occupied cells at `level`
+  size_t num_tiles() const { return first_tile.empty() ? 0 : first_tile.back(); }
+};
+
+// One ingest, a method per pass:
+//   Begin -> ReadPass (stream, partition, spill) -> PlanSplit ->
+//   AssembleTiles (tiles, LOD, index) -> RemapPointTiles -> MakeDurable ->
+//   CommitCatalog.
+class Ingester {
+ public:
+  Ingester(const std::string& map_path, const std::string& dir, const IngestOptions& options)
+      : map_path_(map_path), dir_(dir), options_(options), s_(options.tile_size_m) {}
+
+  IngestResult Run();
+
+ private:
+  void Begin();
+  void ReadPass();
+  void PartitionChunk(const PointCloud& chunk);
+  void ReportReadProgress(bool tty);
+  void SpillLargest();
+  void PlanSplit();
+  void AssembleTiles();
+  std::vector<Rec> SlotRecords(size_t slot);
+  void EmitUnsplit(size_t slot, const std::vector<Rec>& recs);
+  void EmitSplit(size_t slot, std::vector<Rec> recs);
+  void Emit(TileData& tile, const TileKey& key, const Eigen::AlignedBox3d& bounds);
+  TileKey FinalKey(size_t slot, int cell) const;
+  LodGeometry MakeLodGeometry() const;
+  void RemapPointTiles();
+  void MakeDurable();
+  void CommitCatalog(const std::vector<LodNode>& nodes, const LodGeometry& lod_geometry);
+
+  const std::string map_path_, dir_;
+  const IngestOptions& options_;
+  const double s_;  // tile edge of the read pass; the split may refine it
+  const float cells_per_m_ = static_cast<float>(kSubCellsPerAxis / s_);
+  const std::string spill_dir_ = dir_ + "/spill";
+  const std::string point_tiles_tmp_ = dir_ + "/point_tiles.bin.tmp";
+  IngestResult result_;
+  std::unique_ptr<PointReader> reader_;
+  MapHeader header_;
+  std::unique_ptr<Database> db_;
+  int map_fd_ = -1;
+  std::vector<Slot> slots_;
+  std::unordered_map<uint64_t, uint32_t> slot_of_;
+  size_t max_blocks_ = 0;
+  BlockPool pool_;
+  uint64_t next_index_ = 0;
+  std::vector<uint32_t> chunk_tiles_;
+  uint64_t last_key_ = ~uint64_t{0};
+  uint32_t last_slot_ = 0;
+  Clock::time_point last_progress_ = Clock::now();
+  SplitPlan plan_;
+  // Per point of a split slot (in source order): its tile's rank in the
+  // slot, so point_tiles.bin can be rewritten in one sequential pass.
+  std::vector<std::vector<uint8_t>> ranks_;
+  std::unique_ptr<LodBuilder> lod_;
+  std::unique_ptr<SpatialIndexBuilder> index_;
+  std::vector<TileInfo> infos_;
+  std::mutex max_mutex_;
+};
+
+IngestResult Ingester::Run() {
+  const auto t0 = Clock::now();
+  Begin();
+  ReadPass();
+  result_.read_seconds = Since(t0);
+  const auto t1 = Clock::now();
+  PlanSplit();
+  const LodGeometry lod_geometry = MakeLodGeometry();
+  if (options_.build_lod) lod_ = std::make_unique<LodBuilder>(dir_, lod_geometry, options_.lod);
+  index_ = std::make_unique<SpatialIndexBuilder>(plan_.tile_size, options_.voxel_size_m);
+  AssembleTiles();
+  if (plan_.level > 0) RemapPointTiles();
+  std::vector<std::vector<uint8_t>>().swap(ranks_);
+  std::vector<LodNode> nodes;
+  if (lod_) nodes = lod_->Finish();
+  result_.lod_nodes = nodes.size();
+  result_.tiles_seconds = Since(t1);
+  const auto t2 = Clock::now();
+  MakeDurable();
+  result_.sync_seconds = Since(t2);
+  CommitCatalog(nodes, lod_geometry);
+  fs::remove_all(spill_dir_);
+  result_.finalize_seconds = Since(t1);
+  result_.seconds = Since(t0);
+  return result_;
+}
+
+void Ingester::Begin() {
+  // Open the input first: a bad path should not wipe an existing store.
+  reader_ = OpenPointReader(map_path_);
+  header_ = reader_->header();
+  LIMNER_CHECK(
+      header_.point_count < (uint64_t{1} << 32),
+      map_path_ << ": " << header_.point_count << " points exceed the 2^32 source_index range");
+  result_.has_intensity = header_.has_intensity;
+  fs::create_directories(dir_);
   {
-    const StoreStatus before = InspectStore(dir);
-    result.restarted_incomplete = before.exists && before.state == "ingesting";
+    const StoreStatus before = InspectStore(dir_);
+    result_.restarted_incomplete = before.exists && before.state == "ingesting";
   }
-  auto db = OpenTileCatalog(dir);
+  db_ = OpenTileCatalog(dir_);
   {
-    Transaction tx(*db);
-    db->Execute("DELETE FROM tiles; DELETE FROM lod_nodes;");
-    SetMeta(*db, "state", "ingesting");
-    SetMeta(*db, "source", fs::absolute(map_path).string());
-    SetMeta(*db, "points", "0");
+    Transaction tx(*db_);
+    db_->Execute("DELETE FROM tiles; DELETE FROM lod_nodes;");
+    SetMeta(*db_, "state", "ingesting");
+    SetMeta(*db_, "source", fs::absolute(map_path_).string());
+    SetMeta(*db_, "points", "0");
     tx.Commit();
   }
-  ResetStoreDir(dir);
+  ResetStoreDir(dir_);
+  max_blocks_ = std::max<size_t>(1, (options_.buffer_mb << 20) / sizeof(Block));
+}
 
-  const double s = options.tile_size_m;  // of the read pass; the split may refine it
-  const float cells_per_m = static_cast<float>(kSubCellsPerAxis / s);
-  const std::string spill_dir = dir + "/spill";
-  const std::string point_tiles_tmp = dir + "/point_tiles.bin.tmp";
-  const int map_fd =
-      ::open(point_tiles_tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-  LIMNER_CHECK(map_fd >= 0, point_tiles_tmp << ": cannot create: " << std::strerror(errno));
-
-  std::vector<Slot> slots;
-  std::unordered_map<uint64_t, uint32_t> slot_of;
-  const size_t max_blocks = std::max<size_t>(1, (options.buffer_mb << 20) / sizeof(Block));
-  BlockPool pool;
-
-  // Spills the largest buffers until a quarter of the blocks are free, so
-  // spills are few and large (sequential appends).
-  auto spill = [&] {
-    std::vector<uint32_t> order;
-    size_t in_use = 0;
-    for (uint32_t i = 0; i < slots.size(); ++i) {
-      if (slots[i].blocks.empty()) continue;
-      order.push_back(i);
-      in_use += slots[i].blocks.size();
-    }
-    std::sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) {
-      return slots[a].blocks.size() > slots[b].blocks.size();
-    });
-    size_t freed = 0;
-    for (uint32_t i : order) {
-      if (freed * 4 >= in_use) break;
-      Slot& sl = slots[i];
-      const std::string path = spill_dir + "/" + std::to_string(i) + ".spill";
-      const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
-      LIMNER_CHECK(fd >= 0, path << ": cannot open: " << std::strerror(errno));
-      const size_t n = sl.buffered();
-      for (size_t k = 0; k < sl.blocks.size(); ++k) {
-        const size_t m = k + 1 == sl.blocks.size() ? sl.last_fill : kBlockRecs;
-        WriteAll(fd, sl.blocks[k]->recs, m * sizeof(Rec), path);
-        pool.Put(sl.blocks[k]);
-      }
-      ::close(fd);
-      freed += sl.blocks.size();
-      sl.blocks.clear();
-      sl.last_fill = kBlockRecs;
-      sl.spilled += n;
-      result.spilled_bytes += n * sizeof(Rec);
-    }
-  };
-
-  // ---- pass 1: stream, partition, spill ----
+// Pass 1: a reader thread parses chunks while this one partitions them into
+// the per-tile buffers (spilling the largest when the bound is reached) and
+// appends each point's tile to point_tiles.bin.tmp.
+void Ingester::ReadPass() {
+  map_fd_ = ::open(point_tiles_tmp_.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  LIMNER_CHECK(map_fd_ >= 0, point_tiles_tmp_ << ": cannot create: " << std::strerror(errno));
   ChunkQueue queue(2);
   std::thread producer([&] {
     try {
       for (;;) {
         PointCloud chunk;
-        chunk.reserve(options.chunk_points, header.has_intensity, header.has_timestamp);
-        if (reader->ReadChunk(options.chunk_points, &chunk) == 0) break;
+        chunk.reserve(options_.chunk_points, header_.has_intensity, header_.has_timestamp);
+        if (reader_->ReadChunk(options_.chunk_points, &chunk) == 0) break;
         queue.Push(std::move(chunk));
       }
       queue.Close();
@@ -317,337 +369,390 @@ IngestResult IngestMap(const std::string& map_path, const std::string& dir,
       queue.Close(std::current_exception());
     }
   });
-  uint64_t next_index = 0;
-  const bool tty = options.progress && ::isatty(STDERR_FILENO);
-  auto last_progress = std::chrono::steady_clock::now();
-  std::vector<uint32_t> chunk_tiles;
+  const bool tty = options_.progress && ::isatty(STDERR_FILENO);
   try {
     PointCloud chunk;
-    uint64_t last_key = ~uint64_t{0};
-    uint32_t last_slot = 0;
     while (queue.Pop(&chunk)) {
-      const size_t n = chunk.size();
-      chunk_tiles.resize(n);
-      const bool with_i = chunk.has_intensity();
-      for (size_t i = 0; i < n; ++i) {
-        const Eigen::Vector3d& p = chunk.positions[i];
-        const TileKey key{static_cast<int32_t>(std::floor(p.x() / s)),
-                          static_cast<int32_t>(std::floor(p.y() / s)),
-                          static_cast<int32_t>(std::floor(p.z() / s))};
-        const uint64_t packed = PackTileKey(key);
-        if (packed != last_key) {
-          auto [it, inserted] = slot_of.try_emplace(packed, static_cast<uint32_t>(slots.size()));
-          if (inserted) {
-            slots.emplace_back();
-            slots.back().key = key;
-          }
-          last_key = packed;
-          last_slot = it->second;
-        }
-        if (slots[last_slot].last_fill == kBlockRecs) {
-          if (pool.Exhausted(max_blocks)) spill();
-          slots[last_slot].blocks.push_back(pool.Get());
-          slots[last_slot].last_fill = 0;
-        }
-        Slot& sl = slots[last_slot];
-        const Eigen::Vector3d origin(key.x * s, key.y * s, key.z * s);
-        const Eigen::Vector3d rel = p - origin;
-        const Rec rec{static_cast<float>(rel.x()), static_cast<float>(rel.y()),
-                      static_cast<float>(rel.z()), with_i ? chunk.intensity[i] : 0.f,
-                      static_cast<uint32_t>(next_index + i)};
-        sl.blocks.back()->recs[sl.last_fill++] = rec;
-        sl.cells |= uint64_t{1} << SubCellCode(rec, cells_per_m);
-        sl.bounds.extend(p);
-        ++sl.count;
-        chunk_tiles[i] = last_slot;
-      }
-      WriteAll(map_fd, chunk_tiles.data(), n * sizeof(uint32_t), point_tiles_tmp);
-      next_index += n;
-      if (options.progress) {
-        // On a terminal one line redrawn; in a log a line every 5 s and the last.
-        const auto now = std::chrono::steady_clock::now();
-        const bool last = next_index == header.point_count;
-        if (tty || last || now - last_progress >= std::chrono::seconds(5)) {
-          last_progress = now;
-          std::fprintf(stderr, "%singest: read %llu / %llu points, %zu tiles%s", tty ? "\r" : "",
-                       static_cast<unsigned long long>(next_index),
-                       static_cast<unsigned long long>(header.point_count), slots.size(),
-                       tty ? "" : "\n");
-        }
-      }
+      PartitionChunk(chunk);
+      if (options_.progress) ReportReadProgress(tty);
     }
   } catch (...) {
     queue.Abandon();
     producer.join();
-    ::close(map_fd);
+    ::close(map_fd_);
     throw;
   }
   producer.join();
-  LIMNER_CHECK(::close(map_fd) == 0, point_tiles_tmp << ": close failed");
-  if (options.progress && tty) std::fprintf(stderr, "\n");
-  LIMNER_CHECK(next_index == header.point_count, map_path << ": read " << next_index
-                                                          << " points but the header declares "
-                                                          << header.point_count);
-  result.points = next_index;
-  result.read_seconds = Since(t0);
-  const auto t1 = Clock::now();
+  LIMNER_CHECK(::close(map_fd_) == 0, point_tiles_tmp_ << ": close failed");
+  if (options_.progress && tty) std::fprintf(stderr, "\n");
+  LIMNER_CHECK(next_index_ == header_.point_count, map_path_ << ": read " << next_index_
+                                                             << " points but the header declares "
+                                                             << header_.point_count);
+  result_.points = next_index_;
+}
 
-  // ---- the split: final tiles nested in the read pass's ----
-  const int level = ChooseSplitLevel(slots, options.max_tile_points);
-  const int per_axis = 1 << level;
-  const double fs = s / per_axis;  // final tile edge
-  result.split_level = level;
-  result.tile_size_m = fs;
-  // Final tile ids: slot by slot, each slot's occupied cells in code order.
-  std::vector<uint32_t> first_tile(slots.size() + 1, 0);
-  std::vector<uint64_t> slot_cells(slots.size());
-  for (size_t i = 0; i < slots.size(); ++i) {
-    slot_cells[i] = level == 0 ? 1 : CellsAtLevel(slots[i].cells, level);
-    first_tile[i + 1] = first_tile[i] + __builtin_popcountll(slot_cells[i]);
-  }
-  const size_t num_tiles = first_tile.back();
-  result.tiles = num_tiles;
-  auto final_key = [&](size_t slot, int cell) {
-    const TileKey& k = slots[slot].key;
-    return TileKey{k.x * per_axis + cell / (per_axis * per_axis),
-                   k.y * per_axis + cell / per_axis % per_axis, k.z * per_axis + cell % per_axis};
-  };
-  auto rank_of = [&](size_t slot, int cell) {  // position among the slot's occupied cells
-    return __builtin_popcountll(slot_cells[slot] & ((uint64_t{1} << cell) - 1));
-  };
-  // Per point of a split slot (in source order): its tile's rank in the
-  // slot, so point_tiles.bin can be rewritten in one sequential pass.
-  std::vector<std::vector<uint8_t>> ranks(level > 0 ? slots.size() : 0);
-
-  // ---- pass 2: assemble tiles, LOD, index ----
-  LodGeometry lod_geometry;
-  if (num_tiles > 0) {
-    TileKey lo = final_key(0, 0), hi = lo;
-    for (size_t i = 0; i < slots.size(); ++i)
-      for (int c = 0; c < per_axis * per_axis * per_axis; ++c) {
-        if (!(slot_cells[i] >> c & 1)) continue;
-        const TileKey k = final_key(i, c);
-        lo = {std::min(lo.x, k.x), std::min(lo.y, k.y), std::min(lo.z, k.z)};
-        hi = {std::max(hi.x, k.x), std::max(hi.y, k.y), std::max(hi.z, k.z)};
+void Ingester::PartitionChunk(const PointCloud& chunk) {
+  const size_t n = chunk.size();
+  chunk_tiles_.resize(n);
+  const bool with_i = chunk.has_intensity();
+  for (size_t i = 0; i < n; ++i) {
+    const Eigen::Vector3d& p = chunk.positions[i];
+    const TileKey key{static_cast<int32_t>(std::floor(p.x() / s_)),
+                      static_cast<int32_t>(std::floor(p.y() / s_)),
+                      static_cast<int32_t>(std::floor(p.z() / s_))};
+    const uint64_t packed = PackTileKey(key);
+    if (packed != last_key_) {
+      auto [it, inserted] = slot_of_.try_emplace(packed, static_cast<uint32_t>(slots_.size()));
+      if (inserted) {
+        slots_.emplace_back();
+        slots_.back().key = key;
       }
-    const int extent = std::max({hi.x - lo.x, hi.y - lo.y, hi.z - lo.z}) + 1;
-    int depth = 0;
-    while ((1 << depth) < extent) ++depth;
-    lod_geometry.cube_origin = Eigen::Vector3d(lo.x * fs, lo.y * fs, lo.z * fs);
-    lod_geometry.cube_size = fs * double(1 << depth);
-    lod_geometry.tile_depth = depth;
-    lod_geometry.grid = options.lod.grid;
+      last_key_ = packed;
+      last_slot_ = it->second;
+    }
+    if (slots_[last_slot_].last_fill == kBlockRecs) {
+      if (pool_.Exhausted(max_blocks_)) SpillLargest();
+      slots_[last_slot_].blocks.push_back(pool_.Get());
+      slots_[last_slot_].last_fill = 0;
+    }
+    Slot& sl = slots_[last_slot_];
+    const Eigen::Vector3d origin(key.x * s_, key.y * s_, key.z * s_);
+    const Eigen::Vector3d rel = p - origin;
+    const Rec rec{static_cast<float>(rel.x()), static_cast<float>(rel.y()),
+                  static_cast<float>(rel.z()), with_i ? chunk.intensity[i] : 0.f,
+                  static_cast<uint32_t>(next_index_ + i)};
+    sl.blocks.back()->recs[sl.last_fill++] = rec;
+    sl.cells |= uint64_t{1} << SubCellCode(rec, cells_per_m_);
+    sl.bounds.extend(p);
+    ++sl.count;
+    chunk_tiles_[i] = last_slot_;
   }
-  std::unique_ptr<LodBuilder> lod;
-  if (options.build_lod) lod = std::make_unique<LodBuilder>(dir, lod_geometry, options.lod);
-  SpatialIndexBuilder index(fs, options.voxel_size_m);
-  std::vector<TileInfo> infos(num_tiles);
-  std::mutex max_mutex;
-  // Writes one final tile and adds it to the LOD and the index.
-  auto emit = [&](TileData& tile, const TileKey& key, const Eigen::AlignedBox3d& bounds) {
-    TileInfo& info = infos[tile.id];
-    info.id = tile.id;
-    info.key = key;
-    info.origin = tile.origin;
-    info.bounds = bounds;
-    info.point_count = tile.size();
-    info.file = TileFileName(tile.id);
-    WriteTileFile(dir + "/" + info.file + ".tmp", tile);
-    if (lod) lod->AddTile(tile);
-    index.AddTile(info, tile);
-    std::lock_guard<std::mutex> lock(max_mutex);
-    result.max_tile_points = std::max<size_t>(result.max_tile_points, tile.size());
-  };
+  WriteAll(map_fd_, chunk_tiles_.data(), n * sizeof(uint32_t), point_tiles_tmp_);
+  next_index_ += n;
+}
+
+// On a terminal one line redrawn; in a log a line every 5 s and the last.
+void Ingester::ReportReadProgress(bool tty) {
+  const auto now = Clock::now();
+  const bool last = next_index_ == header_.point_count;
+  if (!(tty || last || now - last_progress_ >= std::chrono::seconds(5))) return;
+  last_progress_ = now;
+  std::fprintf(stderr, "%singest: read %llu / %llu points, %zu tiles%s", tty ? "\r" : "",
+               static_cast<unsigned long long>(next_index_),
+               static_cast<unsigned long long>(header_.point_count), slots_.size(),
+               tty ? "" : "\n");
+}
+
+// Spills the largest buffers until a quarter of the blocks are free, so
+// spills are few and large (sequential appends).
+void Ingester::SpillLargest() {
+  std::vector<uint32_t> order;
+  size_t in_use = 0;
+  for (uint32_t i = 0; i < slots_.size(); ++i) {
+    if (slots_[i].blocks.empty()) continue;
+    order.push_back(i);
+    in_use += slots_[i].blocks.size();
+  }
+  std::sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) {
+    return slots_[a].blocks.size() > slots_[b].blocks.size();
+  });
+  size_t freed = 0;
+  for (uint32_t i : order) {
+    if (freed * 4 >= in_use) break;
+    Slot& sl = slots_[i];
+    const std::string path = spill_dir_ + "/" + std::to_string(i) + ".spill";
+    const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
+    LIMNER_CHECK(fd >= 0, path << ": cannot open: " << std::strerror(errno));
+    const size_t n = sl.buffered();
+    for (size_t k = 0; k < sl.blocks.size(); ++k) {
+      const size_t m = k + 1 == sl.blocks.size() ? sl.last_fill : kBlockRecs;
+      WriteAll(fd, sl.blocks[k]->recs, m * sizeof(Rec), path);
+      pool_.Put(sl.blocks[k]);
+    }
+    ::close(fd);
+    freed += sl.blocks.size();
+    sl.blocks.clear();
+    sl.last_fill = kBlockRecs;
+    sl.spilled += n;
+    result_.spilled_bytes += n * sizeof(Rec);
+  }
+}
+
+// The split: final tiles nested in the read pass's. Final tile ids go slot
+// by slot, each slot's occupied cells in code order.
+void Ingester::PlanSplit() {
+  plan_.level = ChooseSplitLevel(slots_, options_.max_tile_points);
+  plan_.per_axis = 1 << plan_.level;
+  plan_.tile_size = s_ / plan_.per_axis;
+  result_.split_level = plan_.level;
+  result_.tile_size_m = plan_.tile_size;
+  plan_.first_tile.assign(slots_.size() + 1, 0);
+  plan_.cells.resize(slots_.size());
+  for (size_t i = 0; i < slots_.size(); ++i) {
+    plan_.cells[i] = plan_.level == 0 ? 1 : CellsAtLevel(slots_[i].cells, plan_.level);
+    plan_.first_tile[i + 1] = plan_.first_tile[i] + __builtin_popcountll(plan_.cells[i]);
+  }
+  result_.tiles = plan_.num_tiles();
+  ranks_.resize(plan_.level > 0 ? slots_.size() : 0);
+  infos_.resize(plan_.num_tiles());
+}
+
+TileKey Ingester::FinalKey(size_t slot, int cell) const {
+  const TileKey& k = slots_[slot].key;
+  const int n = plan_.per_axis;
+  return TileKey{k.x * n + cell / (n * n), k.y * n + cell / n % n, k.z * n + cell % n};
+}
+
+// The LOD cube: the final tiles' key range, rounded up to a power of two.
+LodGeometry Ingester::MakeLodGeometry() const {
+  LodGeometry g;
+  if (plan_.num_tiles() == 0) return g;
+  const int n = plan_.per_axis;
+  TileKey lo = FinalKey(0, 0), hi = lo;
+  for (size_t i = 0; i < slots_.size(); ++i)
+    for (int c = 0; c < n * n * n; ++c) {
+      if (!(plan_.cells[i] >> c & 1)) continue;
+      const TileKey k = FinalKey(i, c);
+      lo = {std::min(lo.x, k.x), std::min(lo.y, k.y), std::min(lo.z, k.z)};
+      hi = {std::max(hi.x, k.x), std::max(hi.y, k.y), std::max(hi.z, k.z)};
+    }
+  const int extent = std::max({hi.x - lo.x, hi.y - lo.y, hi.z - lo.z}) + 1;
+  int depth = 0;
+  while ((1 << depth) < extent) ++depth;
+  const double fs = plan_.tile_size;
+  g.cube_origin = Eigen::Vector3d(lo.x * fs, lo.y * fs, lo.z * fs);
+  g.cube_size = fs * double(1 << depth);
+  g.tile_depth = depth;
+  g.grid = options_.lod.grid;
+  return g;
+}
+
+// Pass 2: each slot's points assembled (spill + buffers), written as one
+// tile or cut into its final tiles, each added to the LOD and the index.
+void Ingester::AssembleTiles() {
   ParallelFor(
-      slots.size(), options.threads,
+      slots_.size(), options_.threads,
       [&](size_t b, size_t e) {
         for (size_t id = b; id < e; ++id) {
-          Slot& sl = slots[id];
-          // The slot's points in source order, relative to its corner.
-          std::vector<Rec> recs(sl.count);
-          size_t at = 0;
-          if (sl.spilled > 0) {
-            const std::string path = spill_dir + "/" + std::to_string(id) + ".spill";
-            const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
-            LIMNER_CHECK(fd >= 0, path << ": cannot open: " << std::strerror(errno));
-            const size_t want = sl.spilled * sizeof(Rec);
-            size_t done = 0;
-            while (done < want) {
-              const ssize_t r = ::read(fd, reinterpret_cast<char*>(recs.data()) + done,
-                                       std::min<size_t>(want - done, size_t{1} << 26));
-              LIMNER_CHECK(r > 0, path << ": short read");
-              done += static_cast<size_t>(r);
-            }
-            ::close(fd);
-            fs::remove(path);
-            at = sl.spilled;
-          }
-          for (size_t k = 0; k < sl.blocks.size(); ++k) {
-            const size_t m = k + 1 == sl.blocks.size() ? sl.last_fill : kBlockRecs;
-            LIMNER_CHECK(at + m <= recs.size(), "tile " << id << ": more points than partitioned");
-            std::memcpy(recs.data() + at, sl.blocks[k]->recs, m * sizeof(Rec));
-            at += m;
-            pool.Release(sl.blocks[k]);
-          }
-          sl.blocks.clear();
-          LIMNER_CHECK(at == sl.count, "tile " << id << ": " << at << " points assembled, "
-                                               << sl.count << " partitioned");
-          const Eigen::Vector3d corner(sl.key.x * s, sl.key.y * s, sl.key.z * s);
-          if (level == 0) {
-            TileData tile;
-            tile.id = first_tile[id];
-            tile.origin = corner;
-            tile.positions.resize(recs.size());
-            tile.source_index.resize(recs.size());
-            if (header.has_intensity) tile.intensity.resize(recs.size());
-            for (size_t k = 0; k < recs.size(); ++k) {
-              tile.positions[k] = Eigen::Vector3f(recs[k].x, recs[k].y, recs[k].z);
-              tile.source_index[k] = recs[k].source_index;
-              if (header.has_intensity) tile.intensity[k] = recs[k].intensity;
-            }
-            emit(tile, sl.key, sl.bounds);
-            continue;
-          }
-          // Split: one tile per occupied cell, points keep source order.
-          // Subtracting a multiple of fs from the float offsets is exact, so
-          // every world position is the same as without the split.
-          const int num_cells = __builtin_popcountll(slot_cells[id]);
-          std::vector<uint8_t>& rank = ranks[id];
-          rank.resize(recs.size());
-          std::vector<size_t> counts(num_cells, 0);
-          for (size_t k = 0; k < recs.size(); ++k) {
-            const int cell = CoarserCell(SubCellCode(recs[k], cells_per_m), level);
-            LIMNER_CHECK(slot_cells[id] >> cell & 1, "tile " << id << ": unrecorded cell");
-            rank[k] = static_cast<uint8_t>(rank_of(id, cell));
-            ++counts[rank[k]];
-          }
-          std::vector<TileData> tiles(num_cells);
-          std::vector<Eigen::Vector3f> offset(num_cells);
-          std::vector<TileKey> keys(num_cells);
-          for (int c = 0, r = 0; c < per_axis * per_axis * per_axis; ++c) {
-            if (!(slot_cells[id] >> c & 1)) continue;
-            keys[r] = final_key(id, c);
-            tiles[r].id = first_tile[id] + r;
-            tiles[r].origin = Eigen::Vector3d(keys[r].x * fs, keys[r].y * fs, keys[r].z * fs);
-            offset[r] = (tiles[r].origin - corner).cast<float>();
-            tiles[r].positions.reserve(counts[r]);
-            tiles[r].source_index.reserve(counts[r]);
-            if (header.has_intensity) tiles[r].intensity.reserve(counts[r]);
-            ++r;
-          }
-          for (size_t k = 0; k < recs.size(); ++k) {
-            TileData& t = tiles[rank[k]];
-            t.positions.push_back(Eigen::Vector3f(recs[k].x, recs[k].y, recs[k].z) -
-                                  offset[rank[k]]);
-            t.source_index.push_back(recs[k].source_index);
-            if (header.has_intensity) t.intensity.push_back(recs[k].intensity);
-          }
-          std::vector<Rec>().swap(recs);
-          for (int r = 0; r < num_cells; ++r) {
-            Eigen::AlignedBox3d bounds;
-            for (size_t k = 0; k < tiles[r].size(); ++k) bounds.extend(tiles[r].World(k));
-            // Grown by the float rounding of the offsets, so the bounds hold
-            // the input's positions too, as unsplit tiles' bounds do.
-            const double ulp = s * std::ldexp(1.0, -23);
-            bounds.min().array() -= ulp;
-            bounds.max().array() += ulp;
-            emit(tiles[r], keys[r], bounds);
-            tiles[r] = TileData();
-          }
+          std::vector<Rec> recs = SlotRecords(id);
+          if (plan_.level == 0)
+            EmitUnsplit(id, recs);
+          else
+            EmitSplit(id, std::move(recs));
         }
       },
       1);
-  if (level > 0) {
-    // point_tiles.bin named the read pass's slots; the j-th point of slot c
-    // in source order is the slot's j-th point, so a cursor per slot maps it
-    // to its final tile.
-    const std::string remapped = point_tiles_tmp + ".split";
-    const int in = ::open(point_tiles_tmp.c_str(), O_RDONLY | O_CLOEXEC);
-    LIMNER_CHECK(in >= 0, point_tiles_tmp << ": cannot open: " << std::strerror(errno));
-    const int out = ::open(remapped.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-    LIMNER_CHECK(out >= 0, remapped << ": cannot create: " << std::strerror(errno));
-    std::vector<size_t> cursor(slots.size(), 0);
-    std::vector<uint32_t> window(size_t{1} << 20);
-    for (uint64_t left = result.points; left > 0;) {
-      const size_t m = std::min<uint64_t>(left, window.size());
-      size_t done = 0;
-      while (done < m * sizeof(uint32_t)) {
-        const ssize_t r =
-            ::read(in, reinterpret_cast<char*>(window.data()) + done, m * sizeof(uint32_t) - done);
-        LIMNER_CHECK(r > 0, point_tiles_tmp << ": short read");
-        done += static_cast<size_t>(r);
-      }
-      for (size_t k = 0; k < m; ++k) {
-        const uint32_t slot = window[k];
-        window[k] = first_tile[slot] + ranks[slot][cursor[slot]++];
-      }
-      WriteAll(out, window.data(), m * sizeof(uint32_t), remapped);
-      left -= m;
-    }
-    ::close(in);
-    LIMNER_CHECK(::close(out) == 0, remapped << ": close failed");
-    fs::rename(remapped, point_tiles_tmp);
-  }
-  std::vector<std::vector<uint8_t>>().swap(ranks);
-  std::vector<LodNode> nodes;
-  if (lod) nodes = lod->Finish();
-  result.lod_nodes = nodes.size();
+}
 
-  result.tiles_seconds = Since(t1);
-  const auto t2 = Clock::now();
-  // One filesystem-wide sync makes every tile temporary durable at once;
-  // an fsync per tile would cost a device flush per file.
-  {
-    const int fd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
-    LIMNER_CHECK(fd >= 0, dir << ": cannot open: " << std::strerror(errno));
-    const int rc = ::syncfs(fd);
+// The slot's points in source order, relative to its corner: its spill
+// file (removed) then its buffered blocks (released).
+std::vector<Rec> Ingester::SlotRecords(size_t id) {
+  Slot& sl = slots_[id];
+  std::vector<Rec> recs(sl.count);
+  size_t at = 0;
+  if (sl.spilled > 0) {
+    const std::string path = spill_dir_ + "/" + std::to_string(id) + ".spill";
+    const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+    LIMNER_CHECK(fd >= 0, path << ": cannot open: " << std::strerror(errno));
+    const size_t want = sl.spilled * sizeof(Rec);
+    size_t done = 0;
+    while (done < want) {
+      const ssize_t r = ::read(fd, reinterpret_cast<char*>(recs.data()) + done,
+                               std::min<size_t>(want - done, size_t{1} << 26));
+      LIMNER_CHECK(r > 0, path << ": short read");
+      done += static_cast<size_t>(r);
+    }
     ::close(fd);
-    LIMNER_CHECK(rc == 0, dir << ": syncfs failed: " << std::strerror(errno));
+    fs::remove(path);
+    at = sl.spilled;
   }
-  for (const TileInfo& info : infos)
-    fs::rename(dir + "/" + info.file + ".tmp", dir + "/" + info.file);
-  fs::rename(point_tiles_tmp, dir + "/point_tiles.bin");
-  index.Write(dir + "/index.vdb");
-  FsyncPath(dir + "/tiles");
-  FsyncPath(dir);
-  result.sync_seconds = Since(t2);
+  for (size_t k = 0; k < sl.blocks.size(); ++k) {
+    const size_t m = k + 1 == sl.blocks.size() ? sl.last_fill : kBlockRecs;
+    LIMNER_CHECK(at + m <= recs.size(), "tile " << id << ": more points than partitioned");
+    std::memcpy(recs.data() + at, sl.blocks[k]->recs, m * sizeof(Rec));
+    at += m;
+    pool_.Release(sl.blocks[k]);
+  }
+  sl.blocks.clear();
+  LIMNER_CHECK(at == sl.count,
+               "tile " << id << ": " << at << " points assembled, " << sl.count << " partitioned");
+  return recs;
+}
 
-  {
-    Transaction tx(*db);
-    Statement ins(*db,
-                  "INSERT INTO tiles (id, kx, ky, kz, ox, oy, oz, min_x, min_y, min_z, max_x,"
-                  " max_y, max_z, point_count, file, bytes) VALUES"
-                  " (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16)");
-    for (const TileInfo& t : infos) {
-      const uint64_t bytes = 56 + t.point_count * (header.has_intensity ? 20 : 16) + 8;
-      ins.Bind(1, int64_t{t.id})
-          .Bind(2, int64_t{t.key.x})
-          .Bind(3, int64_t{t.key.y})
-          .Bind(4, int64_t{t.key.z});
-      for (int a = 0; a < 3; ++a) ins.Bind(5 + a, t.origin[a]);
-      for (int a = 0; a < 3; ++a) ins.Bind(8 + a, t.bounds.min()[a]);
-      for (int a = 0; a < 3; ++a) ins.Bind(11 + a, t.bounds.max()[a]);
-      ins.Bind(14, static_cast<int64_t>(t.point_count))
-          .Bind(15, t.file)
-          .Bind(16, static_cast<int64_t>(bytes));
-      ins.Run();
-    }
-    if (lod) WriteLodNodes(*db, lod_geometry, nodes);
-    char buf[64];
-    std::snprintf(buf, sizeof(buf), "%.17g", fs);
-    SetMeta(*db, "tile_size", buf);
-    std::snprintf(buf, sizeof(buf), "%.17g", options.voxel_size_m);
-    SetMeta(*db, "voxel_size", buf);
-    SetMeta(*db, "points", std::to_string(result.points));
-    SetMeta(*db, "has_intensity", header.has_intensity ? "1" : "0");
-    SetMeta(*db, "lod", lod ? "1" : "0");
-    SetMeta(*db, "state", "complete");
-    tx.Commit();
+void Ingester::EmitUnsplit(size_t id, const std::vector<Rec>& recs) {
+  const Slot& sl = slots_[id];
+  TileData tile;
+  tile.id = plan_.first_tile[id];
+  tile.origin = Eigen::Vector3d(sl.key.x * s_, sl.key.y * s_, sl.key.z * s_);
+  tile.positions.resize(recs.size());
+  tile.source_index.resize(recs.size());
+  if (header_.has_intensity) tile.intensity.resize(recs.size());
+  for (size_t k = 0; k < recs.size(); ++k) {
+    tile.positions[k] = Eigen::Vector3f(recs[k].x, recs[k].y, recs[k].z);
+    tile.source_index[k] = recs[k].source_index;
+    if (header_.has_intensity) tile.intensity[k] = recs[k].intensity;
   }
-  fs::remove_all(spill_dir);
-  result.finalize_seconds = Since(t1);
-  result.seconds = Since(t0);
-  return result;
+  Emit(tile, sl.key, sl.bounds);
+}
+
+// One tile per occupied cell, points keep source order. Subtracting a
+// multiple of the final tile edge from the float offsets is exact, so every
+// world position is the same as without the split.
+void Ingester::EmitSplit(size_t id, std::vector<Rec> recs) {
+  const Slot& sl = slots_[id];
+  const uint64_t cells = plan_.cells[id];
+  const int num_cells = __builtin_popcountll(cells);
+  std::vector<uint8_t>& rank = ranks_[id];
+  rank.resize(recs.size());
+  std::vector<size_t> counts(num_cells, 0);
+  for (size_t k = 0; k < recs.size(); ++k) {
+    const int cell = CoarserCell(SubCellCode(recs[k], cells_per_m_), plan_.level);
+    LIMNER_CHECK(cells >> cell & 1, "tile " << id << ": unrecorded cell");
+    // Position among the slot's occupied cells.
+    rank[k] = static_cast<uint8_t>(__builtin_popcountll(cells & ((uint64_t{1} << cell) - 1)));
+    ++counts[rank[k]];
+  }
+  const Eigen::Vector3d corner(sl.key.x * s_, sl.key.y * s_, sl.key.z * s_);
+  const double fs = plan_.tile_size;
+  const int n = plan_.per_axis;
+  std::vector<TileData> tiles(num_cells);
+  std::vector<Eigen::Vector3f> offset(num_cells);
+  std::vector<TileKey> keys(num_cells);
+  for (int c = 0, r = 0; c < n * n * n; ++c) {
+    if (!(cells >> c & 1)) continue;
+    keys[r] = FinalKey(id, c);
+    tiles[r].id = plan_.first_tile[id] + r;
+    tiles[r].origin = Eigen::Vector3d(keys[r].x * fs, keys[r].y * fs, keys[r].z * fs);
+    offset[r] = (tiles[r].origin - corner).cast<float>();
+    tiles[r].positions.reserve(counts[r]);
+    tiles[r].source_index.reserve(counts[r]);
+    if (header_.has_intensity) tiles[r].intensity.reserve(counts[r]);
+    ++r;
+  }
+  for (size_t k = 0; k < recs.size(); ++k) {
+    TileData& t = tiles[rank[k]];
+    t.positions.push_back(Eigen::Vector3f(recs[k].x, recs[k].y, recs[k].z) - offset[rank[k]]);
+    t.source_index.push_back(recs[k].source_index);
+    if (header_.has_intensity) t.intensity.push_back(recs[k].intensity);
+  }
+  std::vector<Rec>().swap(recs);
+  for (int r = 0; r < num_cells; ++r) {
+    Eigen::AlignedBox3d bounds;
+    for (size_t k = 0; k < tiles[r].size(); ++k) bounds.extend(tiles[r].World(k));
+    // Grown by the float rounding of the offsets, so the bounds hold the
+    // input's positions too, as unsplit tiles' bounds do.
+    const double ulp = s_ * std::ldexp(1.0, -23);
+    bounds.min().array() -= ulp;
+    bounds.max().array() += ulp;
+    Emit(tiles[r], keys[r], bounds);
+    tiles[r] = TileData();
+  }
+}
+
+// Writes one final tile (as a temporary) and adds it to the LOD and the index.
+void Ingester::Emit(TileData& tile, const TileKey& key, const Eigen::AlignedBox3d& bounds) {
+  TileInfo& info = infos_[tile.id];
+  info.id = tile.id;
+  info.key = key;
+  info.origin = tile.origin;
+  info.bounds = bounds;
+  info.point_count = tile.size();
+  info.file = TileFileName(tile.id);
+  WriteTileFile(dir_ + "/" + info.file + ".tmp", tile);
+  if (lod_) lod_->AddTile(tile);
+  index_->AddTile(info, tile);
+  std::lock_guard<std::mutex> lock(max_mutex_);
+  result_.max_tile_points = std::max<size_t>(result_.max_tile_points, tile.size());
+}
+
+// point_tiles.bin named the read pass's slots; the j-th point of slot c in
+// source order is the slot's j-th point, so a cursor per slot maps it to
+// its final tile.
+void Ingester::RemapPointTiles() {
+  const std::string remapped = point_tiles_tmp_ + ".split";
+  const int in = ::open(point_tiles_tmp_.c_str(), O_RDONLY | O_CLOEXEC);
+  LIMNER_CHECK(in >= 0, point_tiles_tmp_ << ": cannot open: " << std::strerror(errno));
+  const int out = ::open(remapped.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  LIMNER_CHECK(out >= 0, remapped << ": cannot create: " << std::strerror(errno));
+  std::vector<size_t> cursor(slots_.size(), 0);
+  std::vector<uint32_t> window(size_t{1} << 20);
+  for (uint64_t left = result_.points; left > 0;) {
+    const size_t m = std::min<uint64_t>(left, window.size());
+    size_t done = 0;
+    while (done < m * sizeof(uint32_t)) {
+      const ssize_t r =
+          ::read(in, reinterpret_cast<char*>(window.data()) + done, m * sizeof(uint32_t) - done);
+      LIMNER_CHECK(r > 0, point_tiles_tmp_ << ": short read");
+      done += static_cast<size_t>(r);
+    }
+    for (size_t k = 0; k < m; ++k) {
+      const uint32_t slot = window[k];
+      window[k] = plan_.first_tile[slot] + ranks_[slot][cursor[slot]++];
+    }
+    WriteAll(out, window.data(), m * sizeof(uint32_t), remapped);
+    left -= m;
+  }
+  ::close(in);
+  LIMNER_CHECK(::close(out) == 0, remapped << ": close failed");
+  fs::rename(remapped, point_tiles_tmp_);
+}
+
+// One filesystem-wide sync makes every tile temporary durable at once (an
+// fsync per tile would cost a device flush per file), then the renames.
+void Ingester::MakeDurable() {
+  const int fd = ::open(dir_.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  LIMNER_CHECK(fd >= 0, dir_ << ": cannot open: " << std::strerror(errno));
+  const int rc = ::syncfs(fd);
+  ::close(fd);
+  LIMNER_CHECK(rc == 0, dir_ << ": syncfs failed: " << std::strerror(errno));
+  for (const TileInfo& info : infos_)
+    fs::rename(dir_ + "/" + info.file + ".tmp", dir_ + "/" + info.file);
+  fs::rename(point_tiles_tmp_, dir_ + "/point_tiles.bin");
+  index_->Write(dir_ + "/index.vdb");
+  FsyncPath(dir_ + "/tiles");
+  FsyncPath(dir_);
+}
+
+// The one transaction that records every tile and says "complete".
+void Ingester::CommitCatalog(const std::vector<LodNode>& nodes, const LodGeometry& lod_geometry) {
+  Transaction tx(*db_);
+  Statement ins(*db_,
+                "INSERT INTO tiles (id, kx, ky, kz, ox, oy, oz, min_x, min_y, min_z, max_x,"
+                " max_y, max_z, point_count, file, bytes) VALUES"
+                " (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16)");
+  for (const TileInfo& t : infos_) {
+    const uint64_t bytes = 56 + t.point_count * (header_.has_intensity ? 20 : 16) + 8;
+    ins.Bind(1, int64_t{t.id})
+        .Bind(2, int64_t{t.key.x})
+        .Bind(3, int64_t{t.key.y})
+        .Bind(4, int64_t{t.key.z});
+    for (int a = 0; a < 3; ++a) ins.Bind(5 + a, t.origin[a]);
+    for (int a = 0; a < 3; ++a) ins.Bind(8 + a, t.bounds.min()[a]);
+    for (int a = 0; a < 3; ++a) ins.Bind(11 + a, t.bounds.max()[a]);
+    ins.Bind(14, static_cast<int64_t>(t.point_count))
+        .Bind(15, t.file)
+        .Bind(16, static_cast<int64_t>(bytes));
+    ins.Run();
+  }
+  if (lod_) WriteLodNodes(*db_, lod_geometry, nodes);
+  char buf[64];
+  std::snprintf(buf, sizeof(buf), "%.17g", plan_.tile_size);
+  SetMeta(*db_, "tile_size", buf);
+  std::snprintf(buf, sizeof(buf), "%.17g", options_.voxel_size_m);
+  SetMeta(*db_, "voxel_size", buf);
+  SetMeta(*db_, "points", std::to_string(result_.points));
+  SetMeta(*db_, "has_intensity", header_.has_intensity ? "1" : "0");
+  SetMeta(*db_, "lod", lod_ ? "1" : "0");
+  SetMeta(*db_, "state", "complete");
+  tx.Commit();
+}
+
+}  // namespace
+
+IngestResult IngestMap(const std::string& map_path, const std::string& dir,
+                       const IngestOptions& options) {
+  options.Validate();
+  return Ingester(map_path, dir, options).Run();
 }
 
 }  // namespace limner::storage
