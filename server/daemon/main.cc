@@ -207,49 +207,11 @@ void AddAllRoutes(Router& router, DaemonContext& context) {
   AddTileRoutes(router, context);
 }
 
-int Run(const Flags& flags) {
-  httplib::Server server;
-  DaemonContext context;
-  const std::string token = flags.token_file.empty() ? "" : LoadToken(flags.token_file);
-  Router router(&server, token);
-  if (flags.print_routes) {
-    AddAllRoutes(router, context);
-    for (const RouteInfo& r : router.routes())
-      std::printf("%s %s\n", r.method.c_str(), r.path.c_str());
-    return 0;
-  }
-  LIMNER_CHECK(!flags.data.empty(), "--data DIR is required");
-  LIMNER_CHECK(flags.threads >= 1, "--threads must be >= 1");
-  std::string host;
-  int port = 0;
-  SplitListen(flags.listen, &host, &port);
-
-  service::StoreOptions store_options;
-  store_options.data_dir = flags.data;
-  store_options.cache_mb = flags.cache_mb;
-  store_options.threads = flags.threads;
-  store_options.log = [](const std::string& line) { LogLine(Timestamp() + " " + line); };
-  service::SessionStore store(store_options);
-  Metrics metrics;
-  context.store = &store;
-  context.metrics = &metrics;
-  context.max_map_bytes = flags.max_map_mb << 20;
-  context.max_image_bytes = flags.max_image_mb << 20;
-  context.max_text_bytes = 4 << 20;
-  context.max_json_bytes = 1 << 20;
-  context.web_dir = flags.web_dir.empty() ? DefaultWebDir() : WebDirFlag(flags.web_dir);
-  const size_t active = flags.http_active > 0
-                            ? static_cast<size_t>(flags.http_active)
-                            : std::max<size_t>(8, 4 * std::thread::hardware_concurrency());
-  RequestGate gate(active);
-  router.set_gate(&gate);
-  AddAllRoutes(router, context);
-  router.AddFallbacks();
-
-  // One worker per open connection (see ElasticThreadPool for why a fixed
-  // pool starves under keep-alive clients). httplib creates the queue inside
-  // listen_after_bind and deletes it when that returns.
-  std::atomic<ElasticThreadPool*> pool{nullptr};
+// One worker per open connection (see ElasticThreadPool for why a fixed
+// pool starves under keep-alive clients). httplib creates the queue inside
+// listen_after_bind and deletes it when that returns; `pool` follows it.
+void ConfigureWorkers(const Flags& flags, httplib::Server& server, Metrics& metrics,
+                      RequestGate& gate, std::atomic<ElasticThreadPool*>& pool) {
   const size_t min_threads = static_cast<size_t>(flags.http_threads);
   const size_t max_threads =
       static_cast<size_t>(std::max(flags.http_max_threads, flags.http_threads));
@@ -272,6 +234,10 @@ int Run(const Flags& flags) {
     gauges.push_back({"limnerd_http_handlers_waiting", g.waiting});
     return gauges;
   });
+}
+
+// Limits, sockets, timeouts and CORS headers of the HTTP server.
+void ConfigureHttp(const DaemonContext& context, httplib::Server& server, socket_t& listen_socket) {
   // httplib checks Content-Length against this before any handler runs, and
   // its body reader stops there. The per-route limits (also without
   // Content-Length) are in upload.cc, which reads up to kDrainBytes past them
@@ -283,7 +249,6 @@ int Run(const Flags& flags) {
   // bind the same port and silently share its traffic. httplib calls this for
   // the listening socket only (accepted sockets do not get it); it is kept to
   // widen the listen backlog below.
-  socket_t listen_socket = INVALID_SOCKET;
   server.set_socket_options([&listen_socket](socket_t sock) {
     int yes = 1;
     setsockopt(sock, SOL_SOCKET, SO_REUSEADDR, &yes, sizeof(yes));
@@ -308,6 +273,11 @@ int Run(const Flags& flags) {
        "Content-Range, Content-Length, Accept-Ranges, X-Request-Id"},
       {"Access-Control-Max-Age", "600"},
   });
+}
+
+// Request ids, CORS preflight, JSON errors for httplib's own statuses, the
+// exception guard and the access log.
+void InstallHandlers(httplib::Server& server, Router& router, Metrics& metrics) {
   server.set_pre_routing_handler([](const httplib::Request& req, httplib::Response& res) {
     RequestContext& rc = CurrentRequest();
     rc.id = NewRequestId();
@@ -351,7 +321,10 @@ int Run(const Flags& flags) {
     }
     CurrentRequest() = RequestContext();  // the thread's next request starts clean
   });
+}
 
+// Binds --listen (port 0: any free port) and returns the port.
+int Bind(const Flags& flags, httplib::Server& server, const std::string& host, int port) {
   if (port == 0) {
     port = server.bind_to_any_port(host);
     LIMNER_CHECK(port > 0, "--listen " << flags.listen << ": cannot bind");
@@ -359,22 +332,73 @@ int Run(const Flags& flags) {
     LIMNER_CHECK(server.bind_to_port(host, port),
                  "--listen " << flags.listen << ": cannot bind (address in use?)");
   }
-  WidenListenBacklog(listen_socket, port, flags.listen_backlog);
-  store.StartWorkers();
+  return port;
+}
 
-  // Signals are taken by a thread of their own: httplib's stop() is not
-  // async-signal-safe.
-  sigset_t signals;
+// Signals are taken by a thread of their own: httplib's stop() is not
+// async-signal-safe.
+void StopOnSignal(httplib::Server& server) {
+  static sigset_t signals;
   sigemptyset(&signals);
   sigaddset(&signals, SIGINT);
   sigaddset(&signals, SIGTERM);
-  std::thread signal_thread([&signals, &server] {
+  std::thread signal_thread([&server] {
     int sig = 0;
     sigwait(&signals, &sig);
     LogLine(Timestamp() + " signal " + std::to_string(sig) + ": shutting down");
     server.stop();
   });
   signal_thread.detach();
+}
+
+int Run(const Flags& flags) {
+  httplib::Server server;
+  DaemonContext context;
+  const std::string token = flags.token_file.empty() ? "" : LoadToken(flags.token_file);
+  Router router(&server, token);
+  if (flags.print_routes) {
+    AddAllRoutes(router, context);
+    for (const RouteInfo& r : router.routes())
+      std::printf("%s %s\n", r.method.c_str(), r.path.c_str());
+    return 0;
+  }
+  LIMNER_CHECK(!flags.data.empty(), "--data DIR is required");
+  LIMNER_CHECK(flags.threads >= 1, "--threads must be >= 1");
+  std::string host;
+  int port = 0;
+  SplitListen(flags.listen, &host, &port);
+
+  service::StoreOptions store_options;
+  store_options.data_dir = flags.data;
+  store_options.cache_mb = flags.cache_mb;
+  store_options.threads = flags.threads;
+  store_options.log = [](const std::string& line) { LogLine(Timestamp() + " " + line); };
+  service::SessionStore store(store_options);
+  Metrics metrics;
+  context.store = &store;
+  context.metrics = &metrics;
+  context.max_map_bytes = flags.max_map_mb << 20;
+  context.max_image_bytes = flags.max_image_mb << 20;
+  context.max_text_bytes = 4 << 20;
+  context.max_json_bytes = 1 << 20;
+  context.web_dir = flags.web_dir.empty() ? DefaultWebDir() : WebDirFlag(flags.web_dir);
+  const size_t active = flags.http_active > 0
+                            ? static_cast<size_t>(flags.http_active)
+                            : std::max<size_t>(8, 4 * std::thread::hardware_concurrency());
+  RequestGate gate(active);
+  router.set_gate(&gate);
+  AddAllRoutes(router, context);
+  router.AddFallbacks();
+
+  std::atomic<ElasticThreadPool*> pool{nullptr};
+  ConfigureWorkers(flags, server, metrics, gate, pool);
+  socket_t listen_socket = INVALID_SOCKET;
+  ConfigureHttp(context, server, listen_socket);
+  InstallHandlers(server, router, metrics);
+  port = Bind(flags, server, host, port);
+  WidenListenBacklog(listen_socket, port, flags.listen_backlog);
+  store.StartWorkers();
+  StopOnSignal(server);
   LogLine(Timestamp() + " limnerd listening on " + host + ":" + std::to_string(port) +
           " data=" + flags.data + " threads=" + std::to_string(flags.threads) +
           (token.empty() ? "" : " auth=bearer") +

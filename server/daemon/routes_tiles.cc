@@ -238,10 +238,12 @@ cv::Mat Crop(const cv::Mat& image, double u, double v, int size, int zoom) {
 
 }  // namespace
 
-void AddTileRoutes(Router& router, DaemonContext& ctx) {
-  auto servers = std::make_shared<TileServers>();
-  auto images = std::make_shared<ImageCache>();
+namespace {
 
+using SharedServers = std::shared_ptr<TileServers>;
+
+// hierarchy.json and its chunks: what the viewer's octree loads first.
+void AddHierarchyRoutes(Router& router, DaemonContext& ctx, const SharedServers& servers) {
   auto hierarchies = std::make_shared<PayloadCache>();
   router.Add("GET", "/api/v1/sessions/{sid}/tiles/hierarchy.json",
              [&ctx, servers, hierarchies](const httplib::Request& req, httplib::Response& res,
@@ -276,7 +278,10 @@ void AddTileRoutes(Router& router, DaemonContext& ctx) {
                }
                SendPayload(req, res, chunks->Get(etag, *body), "application/octet-stream");
              });
+}
 
+// One LOD node's points and colors, immutable under its version.
+void AddNodeRoute(Router& router, DaemonContext& ctx, const SharedServers& servers) {
   router.Add("GET", "/api/v1/sessions/{sid}/tiles/nodes/{key}.bin",
              [&ctx, servers](const httplib::Request& req, httplib::Response& res,
                              const httplib::ContentReader*) {
@@ -311,11 +316,13 @@ void AddTileRoutes(Router& router, DaemonContext& ctx) {
                res.set_header("X-Node-Source", node->from_file ? "file" : "encoded");
                SendShared(req, res, node, gzip);
              });
+}
 
-  // The Potree 2.0 layout (storage/tile_server.h), for existing Potree
-  // viewers: metadata.json and hierarchy.bin are fixed per ingest;
-  // octree.bin is encoded node by node from the current colors as a client
-  // reads it (Potree asks for one node per Range request).
+// The Potree 2.0 layout (storage/viewer/tile_server.h), for existing Potree
+// viewers: metadata.json and hierarchy.bin are fixed per ingest;
+// octree.bin is encoded node by node from the current colors as a client
+// reads it (Potree asks for one node per Range request).
+void AddPotreeRoutes(Router& router, DaemonContext& ctx, const SharedServers& servers) {
   router.Add("GET", "/api/v1/sessions/{sid}/potree/metadata.json",
              [&ctx, servers](const httplib::Request& req, httplib::Response& res,
                              const httplib::ContentReader*) {
@@ -365,7 +372,11 @@ void AddTileRoutes(Router& router, DaemonContext& ctx) {
                             return sink.write(current->bytes.data() + from, n);
                           });
              });
+}
 
+// A zoomed crop of an uploaded image around a pixel (the provenance panel).
+void AddCropRoute(Router& router, DaemonContext& ctx) {
+  auto images = std::make_shared<ImageCache>();
   router.Add("GET", "/api/v1/sessions/{sid}/images/{name}/crop",
              [&ctx, images](const httplib::Request& req, httplib::Response& res,
                             const httplib::ContentReader*) {
@@ -393,6 +404,16 @@ void AddTileRoutes(Router& router, DaemonContext& ctx) {
                res.set_content(std::string(bytes.begin(), bytes.end()),
                                format == "png" ? "image/png" : "image/jpeg");
              });
+}
+
+}  // namespace
+
+void AddTileRoutes(Router& router, DaemonContext& ctx) {
+  auto servers = std::make_shared<TileServers>();
+  AddHierarchyRoutes(router, ctx, servers);
+  AddNodeRoute(router, ctx, servers);
+  AddPotreeRoutes(router, ctx, servers);
+  AddCropRoute(router, ctx);
 }
 
 }  // namespace limner::daemon
