@@ -19,6 +19,10 @@ target_link_libraries(limner_daemon
 # The image crop route (routes_tiles.cc) draws with OpenCV.
 target_include_directories(limner_daemon SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 
+limner_add_tests(limner_daemon_tests
+  SOURCES daemon/byte_ranges_test.cc daemon/router_test.cc daemon/upload_test.cc
+  LIBS limner_daemon)
+
 add_executable(limner cli/main.cc)
 target_link_libraries(limner PRIVATE limner_cli CLI11::CLI11)
 add_executable(limnerd daemon/main.cc)

@@ -8,4 +8,5 @@ target_link_libraries(limner_service
 
 # The service tests color small synthetic bundles (limner_synth).
 limner_add_tests(limner_service_tests
-  SOURCES store_colorizer_test.cc LIBS limner_service limner_synth)
+  SOURCES catalog_test.cc job_queue_test.cc store_colorizer_test.cc
+  LIBS limner_service limner_synth)

@@ -1,5 +1,7 @@
 #include "service/catalog.h"
 
+#include "storage/errors.h"
+
 namespace limner::service {
 // The service layer is built on the tile store's types.
 using namespace storage;  // NOLINT(build/namespaces)
@@ -16,7 +18,7 @@ SessionRow ReadSession(Statement& s) {
   r.has_extrinsic = s.ColumnInt(6) != 0;
   r.run = s.ColumnInt(7);
   r.options = s.ColumnText(8);
-  r.result = s.ColumnText(9);
+  r.result = ParseRunResult(s.ColumnText(9));
   r.result_error = s.ColumnText(10);
   r.colored = s.ColumnInt(11);
   return r;
@@ -27,6 +29,24 @@ constexpr const char* kSessionColumns =
     "result_error, colored";
 
 }  // namespace
+
+const char* RunResultName(RunResult result) {
+  switch (result) {
+    case RunResult::kDone:
+      return "done";
+    case RunResult::kFailed:
+      return "failed";
+    case RunResult::kNone:
+      break;
+  }
+  return "none";
+}
+
+RunResult ParseRunResult(const std::string& name) {
+  for (RunResult r : {RunResult::kNone, RunResult::kDone, RunResult::kFailed})
+    if (name == RunResultName(r)) return r;
+  throw InternalError("sessions table: unknown result '" + name + "'");
+}
 
 Catalog::Catalog(Database& db) : db_(db) {
   Transaction t(db_);
@@ -110,11 +130,11 @@ void Catalog::StartRun(const std::string& id, int64_t run, const std::string& op
   s.Bind(1, run).Bind(2, options).Bind(3, id).Run();
 }
 
-void Catalog::SetResult(const std::string& id, const std::string& result, const std::string& error,
+void Catalog::SetResult(const std::string& id, RunResult result, const std::string& error,
                         int64_t colored) {
   std::lock_guard<std::recursive_mutex> lock(db_.mutex());
   Statement s(db_, "UPDATE sessions SET result = ?, result_error = ?, colored = ? WHERE id = ?");
-  s.Bind(1, result).Bind(2, error).Bind(3, colored).Bind(4, id).Run();
+  s.Bind(1, std::string(RunResultName(result))).Bind(2, error).Bind(3, colored).Bind(4, id).Run();
 }
 
 void Catalog::PutCamera(const std::string& session, const CameraRow& camera) {

@@ -12,6 +12,13 @@
 
 namespace limner::service {
 
+// The outcome of a session's last run: none yet (or one under way), done,
+// failed. "none" | "done" | "failed" in the sessions table.
+enum class RunResult { kNone, kDone, kFailed };
+const char* RunResultName(RunResult result);
+// Throws InternalError on another spelling.
+RunResult ParseRunResult(const std::string& name);
+
 struct SessionRow {
   std::string id;
   std::string name;
@@ -20,9 +27,9 @@ struct SessionRow {
   int64_t points = 0;
   bool has_trajectory = false;
   bool has_extrinsic = false;
-  int64_t run = 0;              // processing runs started so far
-  std::string options;          // JSON of the current run's options
-  std::string result = "none";  // "none" | "done" | "failed"
+  int64_t run = 0;      // processing runs started so far
+  std::string options;  // JSON of the current run's options
+  RunResult result = RunResult::kNone;
   std::string result_error;
   int64_t colored = 0;
 };
@@ -54,7 +61,7 @@ class Catalog {
   void SetTrajectory(const std::string& id, bool has);
   void SetExtrinsic(const std::string& id, bool has);
   void StartRun(const std::string& id, int64_t run, const std::string& options);
-  void SetResult(const std::string& id, const std::string& result, const std::string& error,
+  void SetResult(const std::string& id, RunResult result, const std::string& error,
                  int64_t colored);
 
   void PutCamera(const std::string& session, const CameraRow& camera);

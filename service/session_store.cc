@@ -241,7 +241,7 @@ void SessionStore::WorkerLoop() {
     try {
       queue_->Finish(job->id, error);
       if (job->kind == JobKind::kMerge && !error.empty())
-        catalog_->SetResult(job->session, "failed", error, 0);
+        catalog_->SetResult(job->session, RunResult::kFailed, error, 0);
     } catch (const std::exception& e) {
       Log(std::string("job queue: ") + e.what());
     }
@@ -350,8 +350,8 @@ std::string SessionStore::SessionJsonFromRow(const SessionRow& row) {
     cams.push_back({{"name", cam.name}, {"width", cam.width}, {"height", cam.height}});
   std::string state = "empty";
   if (!row.map_format.empty()) state = "ready";
-  if (row.result == "done") state = "done";
-  if (row.result == "failed") state = "failed";
+  if (row.result == RunResult::kDone) state = "done";
+  if (row.result == RunResult::kFailed) state = "failed";
   if (c.queued + c.running > 0) state = "processing";
   json j = {
       {"id", row.id},
@@ -765,7 +765,8 @@ void SessionStore::RunMergeJob(const JobRow& job) {
                  [&](const JointStepSummary&) { queue_->SetProgress(job.id, 0.4); });
   queue_->SetProgress(job.id, 0.9);
   BuildNodeFiles(TileStoreDir(job.session));  // viewers' coarse nodes: no tile reads per request
-  catalog_->SetResult(job.session, "done", "", static_cast<int64_t>(summary.coloring.colored));
+  catalog_->SetResult(job.session, RunResult::kDone, "",
+                      static_cast<int64_t>(summary.coloring.colored));
   // Earlier runs' outputs are superseded now; keeping them would grow the
   // data dir by a map's candidates per re-process.
   std::error_code ec;
@@ -803,7 +804,7 @@ std::string SessionStore::ImagesJson(const std::string& sid) {
   const SessionRow row = RequireSession(sid);
   const std::string report = RunDir(sid, row.run) + "/report.json";
   std::error_code ec;
-  if (row.result == "done" && fs::is_regular_file(report, ec)) return ReadText(report);
+  if (row.result == RunResult::kDone && fs::is_regular_file(report, ec)) return ReadText(report);
   // Not merged yet: the uploaded images with their job states.
   std::map<std::string, std::string> states;
   for (const JobRow& j : queue_->List(sid))
@@ -822,7 +823,7 @@ std::string SessionStore::ExportPath(const std::string& sid, const std::string& 
   const SessionRow row = RequireSession(sid);
   const std::string colored = RunDir(sid, row.run) + "/colored.ply";
   std::error_code ec;
-  if (row.result != "done" || !fs::is_regular_file(colored, ec))
+  if (row.result != RunResult::kDone || !fs::is_regular_file(colored, ec))
     throw Conflict("session '" + sid + "' has no colored map yet: POST process and wait");
   if (format == "ply") return colored;
   if (format == "pcd") {
@@ -862,7 +863,7 @@ std::string SessionStore::ProvenanceJson(const std::string& sid, uint64_t index)
   const SessionRow row = RequireSession(sid);
   const std::string run_dir = RunDir(sid, row.run);
   std::error_code ec;
-  if (row.result != "done" || !fs::is_regular_file(run_dir + "/report.json", ec))
+  if (row.result != RunResult::kDone || !fs::is_regular_file(run_dir + "/report.json", ec))
     throw Conflict("session '" + sid + "' has no colored map yet: POST process and wait");
   std::shared_ptr<SessionData> data = Data(sid);
   const std::shared_ptr<StoreColorizer> session = OpenStore(sid, -1, data.get());

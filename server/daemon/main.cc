@@ -72,10 +72,6 @@ std::string WebDirFlag(const std::string& dir) {
                                "`npm run build` in web/ and give web/dist");
 }
 
-double NowSeconds() {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-}
-
 std::mutex log_mutex;
 void LogLine(const std::string& line) {
   std::lock_guard<std::mutex> lock(log_mutex);
@@ -93,17 +89,6 @@ std::string Timestamp() {
   std::snprintf(buf, sizeof(buf), "%04d-%02d-%02dT%02d:%02d:%02d.%03dZ", tm.tm_year + 1900,
                 tm.tm_mon + 1, tm.tm_mday, tm.tm_hour, tm.tm_min, tm.tm_sec, ms);
   return buf;
-}
-
-std::string NewRequestId() {
-  static std::atomic<uint64_t> counter{0};
-  static const std::string prefix = [] {
-    std::random_device rd;
-    char buf[16];
-    std::snprintf(buf, sizeof(buf), "%06x", rd() & 0xffffff);
-    return std::string(buf);
-  }();
-  return prefix + "-" + std::to_string(++counter);
 }
 
 void SplitListen(const std::string& listen, std::string* host, int* port) {
@@ -143,46 +128,6 @@ void WidenListenBacklog(socket_t sock, int port, int backlog) {
     LogLine(Timestamp() +
             " level=warn cannot widen the listen backlog: bursts of connections "
             "may be dropped");
-}
-
-// The JSON error body of a status httplib produced itself (unknown route,
-// Content-Length over the limit, a malformed request or Range).
-void AnswerError(const Router& router, const httplib::Request& req, httplib::Response& res) {
-  // httplib answers some requests before the pre-routing handler runs (a
-  // malformed request line or Range header): give those their own id.
-  RequestContext& rc = CurrentRequest();
-  if (rc.id.empty()) {
-    rc.id = NewRequestId();
-    rc.route = "refused by the HTTP parser";
-    rc.start = NowSeconds();
-    res.set_header("X-Request-Id", rc.id);
-  }
-  IgnoreRanges(req);
-  if (!res.body.empty()) return;
-  // A path some route serves, asked with a method it does not take: 405
-  // with the methods it does. A malformed request stays 400.
-  std::string allowed = router.AllowedMethods(req.path);
-  if (allowed.find("GET") != std::string::npos) allowed.insert(allowed.find("GET") + 3, ", HEAD");
-  const std::string& m = req.method;
-  const bool takes = (", " + allowed + ",").find(", " + m + ",") != std::string::npos;
-  const bool known =
-      m == "GET" || m == "HEAD" || m == "POST" || m == "PUT" || m == "DELETE" || m == "OPTIONS";
-  if (!allowed.empty() && !takes && (res.status == 404 || (res.status == 400 && !known)))
-    res.status = 405;
-  if (res.status == 405) res.set_header("Allow", allowed);
-  std::string code = "error", message = "request failed";
-  if (res.status == 404)
-    code = "not_found", message = "no route for " + m.substr(0, 40) + " " + req.path.substr(0, 300);
-  if (res.status == 405)
-    code = "method_not_allowed", message = m.substr(0, 40) + " is not allowed on " +
-                                           req.path.substr(0, 300) + " (it takes " + allowed + ")";
-  if (res.status == 413) code = "payload_too_large", message = "request body exceeds the limit";
-  if (res.status == 400) code = "bad_request", message = "malformed request";
-  if (res.status == 416)
-    code = "range_not_satisfiable",
-    message = "malformed Range header '" + req.get_header_value("Range").substr(0, 200) +
-              "' (expected bytes=FIRST-LAST, bytes=FIRST- or bytes=-SUFFIX)";
-  res.set_content(ErrorJson(code, message, rc.id), "application/json");
 }
 
 // The access log line and the request metrics.
@@ -295,7 +240,7 @@ void InstallHandlers(httplib::Server& server, Router& router, Metrics& metrics) 
   // limit, malformed request) get the JSON error shape too.
   server.set_error_handler([&router](const httplib::Request& req, httplib::Response& res) {
     try {
-      AnswerError(router, req, res);
+      router.AnswerError(req, res);
     } catch (...) {  // a throw here would end the process
       res.set_content(R"({"error":{"code":"error","message":"request failed"}})",
                       "application/json");

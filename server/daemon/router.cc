@@ -1,7 +1,10 @@
 #include "server/daemon/router.h"
 
+#include <atomic>
+#include <chrono>
 #include <cstdio>
 #include <nlohmann/json.hpp>
+#include <random>
 #include <regex>
 
 #include "engine/core/check.h"
@@ -37,6 +40,21 @@ std::string ToRegex(const std::string& path) {
 }
 
 }  // namespace
+
+double NowSeconds() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+std::string NewRequestId() {
+  static std::atomic<uint64_t> counter{0};
+  static const std::string prefix = [] {
+    std::random_device rd;
+    char buf[16];
+    std::snprintf(buf, sizeof(buf), "%06x", rd() & 0xffffff);
+    return std::string(buf);
+  }();
+  return prefix + "-" + std::to_string(++counter);
+}
 
 RequestContext& CurrentRequest() {
   thread_local RequestContext context;
@@ -172,6 +190,46 @@ void Router::Add(const std::string& method, const std::string& path, RouteHandle
   } else {
     LIMNER_THROW("router: unsupported method " << method);
   }
+}
+
+// The JSON error body of a status httplib produced itself (unknown route,
+// Content-Length over the limit, a malformed request or Range).
+void Router::AnswerError(const httplib::Request& req, httplib::Response& res) const {
+  // httplib answers some requests before the pre-routing handler runs (a
+  // malformed request line or Range header): give those their own id.
+  RequestContext& rc = CurrentRequest();
+  if (rc.id.empty()) {
+    rc.id = NewRequestId();
+    rc.route = "refused by the HTTP parser";
+    rc.start = NowSeconds();
+    res.set_header("X-Request-Id", rc.id);
+  }
+  IgnoreRanges(req);
+  if (!res.body.empty()) return;
+  // A path some route serves, asked with a method it does not take: 405
+  // with the methods it does. A malformed request stays 400.
+  std::string allowed = AllowedMethods(req.path);
+  if (allowed.find("GET") != std::string::npos) allowed.insert(allowed.find("GET") + 3, ", HEAD");
+  const std::string& m = req.method;
+  const bool takes = (", " + allowed + ",").find(", " + m + ",") != std::string::npos;
+  const bool known =
+      m == "GET" || m == "HEAD" || m == "POST" || m == "PUT" || m == "DELETE" || m == "OPTIONS";
+  if (!allowed.empty() && !takes && (res.status == 404 || (res.status == 400 && !known)))
+    res.status = 405;
+  if (res.status == 405) res.set_header("Allow", allowed);
+  std::string code = "error", message = "request failed";
+  if (res.status == 404)
+    code = "not_found", message = "no route for " + m.substr(0, 40) + " " + req.path.substr(0, 300);
+  if (res.status == 405)
+    code = "method_not_allowed", message = m.substr(0, 40) + " is not allowed on " +
+                                           req.path.substr(0, 300) + " (it takes " + allowed + ")";
+  if (res.status == 413) code = "payload_too_large", message = "request body exceeds the limit";
+  if (res.status == 400) code = "bad_request", message = "malformed request";
+  if (res.status == 416)
+    code = "range_not_satisfiable",
+    message = "malformed Range header '" + req.get_header_value("Range").substr(0, 200) +
+              "' (expected bytes=FIRST-LAST, bytes=FIRST- or bytes=-SUFFIX)";
+  res.set_content(ErrorJson(code, message, rc.id), "application/json");
 }
 
 }  // namespace limner::daemon

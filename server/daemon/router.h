@@ -42,6 +42,10 @@ class Router {
   // The methods whose routes match `path` ("" when none does): the Allow
   // header of a 405.
   std::string AllowedMethods(const std::string& path) const;
+  // The JSON error body of a status httplib produced itself (unknown route,
+  // Content-Length over the limit, a malformed request or Range): 405 with
+  // Allow where another method serves the path. The server's error handler.
+  void AnswerError(const httplib::Request& req, httplib::Response& res) const;
 
  private:
   httplib::Server* server_;
@@ -59,6 +63,10 @@ struct RequestContext {
   double start = 0;
 };
 RequestContext& CurrentRequest();
+// A request id unique in this process ("3fa2c1-17").
+std::string NewRequestId();
+// Steady-clock seconds, for request timing.
+double NowSeconds();
 
 // Reads and drops what is left of a body (up to a cap) so that the
 // connection stays in sync for the client's next request.
