@@ -26,6 +26,7 @@
 #include "engine/pipeline/pipeline.h"
 #include "engine/pipeline/report.h"
 #include "service/coloring_run.h"
+#include "service/data_layout.h"
 #include "service/store_colorizer.h"
 #include "storage/candidate_spill.h"
 #include "storage/errors.h"
@@ -160,11 +161,12 @@ std::map<std::string, Camera> LoadCameras(const std::string& dir) {
 // session's cameras as they are now.
 ColoringRun OpenRun(StoreColorizer* colorizer, const std::string& run_dir,
                     const std::string& session_dir, std::vector<BundleImage> images) {
-  return ColoringRun(colorizer, run_dir, std::move(images), LoadCameras(session_dir + "/cameras"));
+  return ColoringRun(colorizer, run_dir, std::move(images),
+                     LoadCameras(SessionLayout(session_dir).cameras_dir()));
 }
 
 std::string MapFile(const std::string& dir, const std::string& format) {
-  return dir + "/map." + format;
+  return SessionLayout(dir).map(format);
 }
 
 }  // namespace
@@ -177,11 +179,11 @@ SessionStore::SessionStore(const StoreOptions& options) : options_(options) {
   // One daemon per data dir: two would run the same jobs. The lock goes
   // with the process, so kill -9 leaves nothing to clean up.
   lock_fd_ =
-      ::open((options_.data_dir + "/limnerd.lock").c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+      ::open(DataLayout(options_.data_dir).lock().c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
   LIMNER_CHECK(lock_fd_ >= 0, options_.data_dir << ": cannot create limnerd.lock");
   LIMNER_CHECK(::flock(lock_fd_, LOCK_EX | LOCK_NB) == 0,
                options_.data_dir << ": another limnerd is using this data directory");
-  db_ = std::make_unique<Database>(options_.data_dir + "/catalog.sqlite");
+  db_ = std::make_unique<Database>(DataLayout(options_.data_dir).catalog());
   queue_ = std::make_unique<JobQueue>(*db_);
   catalog_ = std::make_unique<Catalog>(*db_);
   const int64_t requeued = queue_->RequeueRunning();
@@ -295,23 +297,27 @@ bool SessionStore::ValidFileName(const std::string& name) {
   return true;
 }
 
+SessionLayout SessionStore::Paths(const std::string& sid) const {
+  return DataLayout(options_.data_dir).session(sid);
+}
+
 std::string SessionStore::SessionDir(const std::string& sid) const {
-  return options_.data_dir + "/sessions/" + sid;
+  return DataLayout(options_.data_dir).session(sid).dir();
 }
 
 std::string SessionStore::RunDir(const std::string& sid, int64_t run) const {
-  return SessionDir(sid) + "/runs/" + std::to_string(run);
+  return Paths(sid).run(run).dir();
 }
 
 std::string SessionStore::TileStoreDir(const std::string& sid) {
   RequireSession(sid);
-  return SessionDir(sid) + "/store";
+  return Paths(sid).store();
 }
 
 std::string SessionStore::ImageFilePath(const std::string& sid, const std::string& filename) {
   RequireSession(sid);
   for (const ImageRow& image : catalog_->ListImages(sid))
-    if (image.filename == filename) return SessionDir(sid) + "/images/" + filename;
+    if (image.filename == filename) return Paths(sid).image(filename);
   throw NotFound("image '" + filename + "' not found in session '" + sid + "'");
 }
 
@@ -384,7 +390,7 @@ std::string SessionStore::CreateSession(const std::string& name) {
   row.name = name;
   row.created = Now();
   std::error_code ec;
-  fs::create_directories(SessionDir(row.id) + "/uploads", ec);
+  fs::create_directories(Paths(row.id).uploads_dir(), ec);
   if (ec) throw InternalError(SessionDir(row.id) + ": " + ec.message());
   catalog_->CreateSession(row);
   return SessionJsonFromRow(RequireSession(row.id));
@@ -429,8 +435,8 @@ std::string SessionStore::NewUploadPath(const std::string& sid) {
   RequireSession(sid);
   RequireIdle(sid);
   std::error_code ec;
-  fs::create_directories(SessionDir(sid) + "/uploads", ec);
-  return SessionDir(sid) + "/uploads/" + RandomHex(12) + ".part";
+  fs::create_directories(Paths(sid).uploads_dir(), ec);
+  return Paths(sid).uploads_dir() + "/" + RandomHex(12) + ".part";
 }
 
 std::string SessionStore::InstallMap(const std::string& sid, const std::string& upload,
@@ -445,7 +451,7 @@ std::string SessionStore::InstallMap(const std::string& sid, const std::string& 
   // the same streaming readers, so a map of any size is checked in bounded
   // memory. The previous map stays aside until the new one is in.
   const std::string map_path = MapFile(dir, format_name);
-  const std::string kept = dir + "/map.previous";
+  const std::string kept = SessionLayout(dir).map_previous();
   std::string previous;
   for (const char* f : {"ply", "pcd", "las"}) {
     if (fs::exists(MapFile(dir, f))) {
@@ -495,7 +501,7 @@ std::string SessionStore::InstallCamera(const std::string& sid, const std::strin
     Rethrow(e, upload, shown);
   }
   std::error_code ec;
-  fs::create_directories(SessionDir(sid) + "/cameras", ec);
+  fs::create_directories(Paths(sid).cameras_dir(), ec);
   Rename(upload, SessionDir(sid) + "/" + shown);
   catalog_->PutCamera(sid, {name, camera.width, camera.height});
   return json{{"name", name}, {"width", camera.width}, {"height", camera.height}}.dump();
@@ -511,7 +517,7 @@ std::string SessionStore::InstallTrajectory(const std::string& sid, const std::s
     RemoveQuietly(upload);
     Rethrow(e, upload, "trajectory.txt");
   }
-  Rename(upload, SessionDir(sid) + "/trajectory.txt");
+  Rename(upload, Paths(sid).trajectory());
   catalog_->SetTrajectory(sid, true);
   return json{{"poses", poses}}.dump();
 }
@@ -525,7 +531,7 @@ std::string SessionStore::InstallExtrinsic(const std::string& sid, const std::st
     RemoveQuietly(upload);
     Rethrow(e, upload, "extrinsic.yaml");
   }
-  Rename(upload, SessionDir(sid) + "/extrinsic.yaml");
+  Rename(upload, Paths(sid).extrinsic());
   catalog_->SetExtrinsic(sid, true);
   const auto m = pose.ToRowMajor();
   return json{{"T_sensor_camera", std::vector<double>(m.begin(), m.end())}}.dump();
@@ -572,8 +578,7 @@ std::string SessionStore::InstallImage(const std::string& sid, const std::string
       camera = cameras.front();
     }
     if (camera) {
-      const Camera cam =
-          ReadCameraYaml(SessionDir(sid) + "/cameras/" + camera->name + ".yaml", camera->name);
+      const Camera cam = ReadCameraYaml(Paths(sid).camera(camera->name), camera->name);
       CheckImageFile(upload, &cam);
     } else {
       CheckImageFile(upload, nullptr);  // checked against its camera when processed
@@ -589,7 +594,7 @@ std::string SessionStore::InstallImage(const std::string& sid, const std::string
   }
   RequireIdle(sid);
   std::error_code ec;
-  fs::create_directories(SessionDir(sid) + "/images", ec);
+  fs::create_directories(Paths(sid).images_dir(), ec);
   Rename(upload, SessionDir(sid) + "/" + shown);
   catalog_->PutImage(sid, row);
   return json{{"filename", filename}, {"camera", camera ? camera->name : camera_name}}.dump();
@@ -606,7 +611,7 @@ std::string SessionStore::StartProcessing(const std::string& sid, bool refine,
   LIMNER_CHECK(!row.map_format.empty(), "session has no map: PUT map first");
   const std::vector<ImageRow> images = catalog_->ListImages(sid);
   LIMNER_CHECK(!images.empty(), "session has no images: PUT images first");
-  const std::map<std::string, Camera> cameras = LoadCameras(dir + "/cameras");
+  const std::map<std::string, Camera> cameras = LoadCameras(SessionLayout(dir).cameras_dir());
   LIMNER_CHECK(!cameras.empty(), "session has no camera: PUT cameras/{name} first");
   LIMNER_CHECK(images.size() < 65535, "at most 65534 images per session");
 
@@ -626,7 +631,7 @@ std::string SessionStore::StartProcessing(const std::string& sid, bool refine,
     for (size_t i = 0; i < images.size(); ++i) {
       BundleImage b;
       b.name = images[i].filename;
-      b.path = dir + "/images/" + images[i].filename;
+      b.path = SessionLayout(dir).image(images[i].filename);
       b.world_from_camera_coarse = poses[i].pose;
       b.timestamp = images[i].timestamp;
       b.camera = images[i].camera;
@@ -640,14 +645,14 @@ std::string SessionStore::StartProcessing(const std::string& sid, bool refine,
     LIMNER_CHECK(row.has_trajectory && row.has_extrinsic,
                  "images without pose= need the trajectory and the extrinsic: PUT trajectory "
                  "and PUT extrinsic first");
-    const std::vector<StampedPose> trajectory = ReadTrajectory(dir + "/trajectory.txt");
-    const Rigid3d sensor_from_camera = ReadExtrinsicYaml(dir + "/extrinsic.yaml");
+    const std::vector<StampedPose> trajectory = ReadTrajectory(SessionLayout(dir).trajectory());
+    const Rigid3d sensor_from_camera = ReadExtrinsicYaml(SessionLayout(dir).extrinsic());
     // Bundle loading allows this much extrapolation past the trajectory's ends.
     constexpr double kMaxExtrapolationS = 0.1;
     for (const ImageRow& im : images) {
       BundleImage b;
       b.name = im.filename;
-      b.path = dir + "/images/" + im.filename;
+      b.path = SessionLayout(dir).image(im.filename);
       b.timestamp = im.timestamp;
       b.camera = im.camera;
       try {
@@ -687,7 +692,7 @@ std::string SessionStore::StartProcessing(const std::string& sid, bool refine,
                                   {"pose", PoseExact(b.world_from_camera_coarse)}});
     names.push_back(b.name);
   }
-  WriteFileAtomically(run_dir + "/manifest.json", manifest.dump());
+  WriteFileAtomically(RunLayout(run_dir).manifest(), manifest.dump());
   const std::string options = json{{"refine", refine}, {"merge", merge}}.dump();
   catalog_->StartRun(sid, run, options);
   queue_->EnqueueRun(sid, run, names);
@@ -697,7 +702,7 @@ std::string SessionStore::StartProcessing(const std::string& sid, bool refine,
 }
 
 void SessionStore::RunImageJob(const JobRow& job) {
-  const Manifest m = ReadManifest(RunDir(job.session, job.run) + "/manifest.json");
+  const Manifest m = ReadManifest(Paths(job.session).run(job.run).manifest());
   LIMNER_CHECK(job.image_index >= 0 && static_cast<size_t>(job.image_index) < m.images.size(),
                "job names image " << job.image_index << " of " << m.images.size());
   std::shared_ptr<SessionData> data = Data(job.session);
@@ -716,7 +721,7 @@ std::shared_ptr<StoreColorizer> SessionStore::OpenStore(const std::string& sid, 
   if (row.map_format.empty()) throw Conflict("session '" + sid + "' has no map yet");
   if (run < 0) run = row.run;
   Manifest m;
-  const std::string manifest = RunDir(sid, run) + "/manifest.json";
+  const std::string manifest = Paths(sid).run(run).manifest();
   std::error_code ec;
   if (fs::is_regular_file(manifest, ec)) m = ReadManifest(manifest);
   const ColorizeOptions options = EngineOptions(m, options_.threads);
@@ -742,7 +747,7 @@ size_t SessionStore::SessionCacheMb() const {
 
 void SessionStore::RunMergeJob(const JobRow& job) {
   const std::string run_dir = RunDir(job.session, job.run);
-  const Manifest m = ReadManifest(run_dir + "/manifest.json");
+  const Manifest m = ReadManifest(RunLayout(run_dir).manifest());
   std::map<int64_t, JobRow> image_jobs;
   for (const JobRow& j : queue_->List(job.session))
     if (j.kind == JobKind::kImage && j.run == job.run) image_jobs[j.image_index] = j;
@@ -760,9 +765,9 @@ void SessionStore::RunMergeJob(const JobRow& job) {
     images[i] = spilled ? std::move(*spilled) : FailedImageResult(m.images[i], it->second.error);
   }
   queue_->SetProgress(job.id, 0.2);
-  const RunSummary summary =
-      run.Finish(&images, {run_dir + "/colored.ply", run_dir + "/report.json"}, options_.threads,
-                 [&](const JointStepSummary&) { queue_->SetProgress(job.id, 0.4); });
+  const RunSummary summary = run.Finish(
+      &images, {RunLayout(run_dir).colored("ply"), RunLayout(run_dir).report()}, options_.threads,
+      [&](const JointStepSummary&) { queue_->SetProgress(job.id, 0.4); });
   queue_->SetProgress(job.id, 0.9);
   BuildNodeFiles(TileStoreDir(job.session));  // viewers' coarse nodes: no tile reads per request
   catalog_->SetResult(job.session, RunResult::kDone, "",
@@ -770,7 +775,7 @@ void SessionStore::RunMergeJob(const JobRow& job) {
   // Earlier runs' outputs are superseded now; keeping them would grow the
   // data dir by a map's candidates per re-process.
   std::error_code ec;
-  for (const auto& e : fs::directory_iterator(SessionDir(job.session) + "/runs", ec)) {
+  for (const auto& e : fs::directory_iterator(Paths(job.session).runs_dir(), ec)) {
     const std::string name = e.path().filename().string();
     if (name.find_first_not_of("0123456789") == std::string::npos && std::stoll(name) < job.run)
       fs::remove_all(e.path(), ec);
@@ -802,7 +807,7 @@ std::string SessionStore::JobsJson(const std::string& sid) {
 
 std::string SessionStore::ImagesJson(const std::string& sid) {
   const SessionRow row = RequireSession(sid);
-  const std::string report = RunDir(sid, row.run) + "/report.json";
+  const std::string report = Paths(sid).run(row.run).report();
   std::error_code ec;
   if (row.result == RunResult::kDone && fs::is_regular_file(report, ec)) return ReadText(report);
   // Not merged yet: the uploaded images with their job states.
@@ -821,13 +826,13 @@ std::string SessionStore::ImagesJson(const std::string& sid) {
 
 std::string SessionStore::ExportPath(const std::string& sid, const std::string& format) {
   const SessionRow row = RequireSession(sid);
-  const std::string colored = RunDir(sid, row.run) + "/colored.ply";
+  const std::string colored = Paths(sid).run(row.run).colored("ply");
   std::error_code ec;
   if (row.result != RunResult::kDone || !fs::is_regular_file(colored, ec))
     throw Conflict("session '" + sid + "' has no colored map yet: POST process and wait");
   if (format == "ply") return colored;
   if (format == "pcd") {
-    const std::string pcd = RunDir(sid, row.run) + "/colored.pcd";
+    const std::string pcd = Paths(sid).run(row.run).colored("pcd");
     if (fs::is_regular_file(pcd, ec)) return pcd;
     AtomicFile file(pcd);
     std::ofstream& out = file.stream();
@@ -852,7 +857,7 @@ std::string SessionStore::ExportPath(const std::string& sid, const std::string& 
     return pcd;
   }
   if (format == "las") {
-    const std::string las = RunDir(sid, row.run) + "/colored.las";
+    const std::string las = Paths(sid).run(row.run).colored("las");
     if (!fs::is_regular_file(las, ec)) ConvertColoredPlyToLas(colored, las);
     return las;
   }
@@ -863,7 +868,7 @@ std::string SessionStore::ProvenanceJson(const std::string& sid, uint64_t index)
   const SessionRow row = RequireSession(sid);
   const std::string run_dir = RunDir(sid, row.run);
   std::error_code ec;
-  if (row.result != RunResult::kDone || !fs::is_regular_file(run_dir + "/report.json", ec))
+  if (row.result != RunResult::kDone || !fs::is_regular_file(RunLayout(run_dir).report(), ec))
     throw Conflict("session '" + sid + "' has no colored map yet: POST process and wait");
   std::shared_ptr<SessionData> data = Data(sid);
   const std::shared_ptr<StoreColorizer> session = OpenStore(sid, -1, data.get());
@@ -875,7 +880,7 @@ std::string SessionStore::ProvenanceJson(const std::string& sid, uint64_t index)
                    std::to_string(num_points - 1) + ")");
   const Provenance p = coloring.Lookup(static_cast<uint32_t>(index));
 
-  const json report = json::parse(ReadText(run_dir + "/report.json"));
+  const json report = json::parse(ReadText(RunLayout(run_dir).report()));
   const json& images = report.at("images");
   json list = json::array();
   for (const Candidate& c : p.candidates) {

@@ -1,12 +1,5 @@
-// The daemon's sessions on disk, in memory and in the catalog. Layout:
-//   DATA/catalog.sqlite               sessions, cameras, images, jobs
-//   DATA/sessions/SID/                one directory per session:
-//     map.{ply,pcd,las}  cameras/NAME.yaml  images/FILE  trajectory.txt
-//     extrinsic.yaml  uploads/ (bodies being received)
-//     runs/N/  manifest.json  img-K.cand (per image job)  colored.ply
-//              report.json (after the merge job)
-//     store/  the session's tile store (storage/coloring_session.h): the
-//             map in tiles with normals, LOD, candidates and merged colors
+// The daemon's sessions on disk (service/data_layout.h), in memory and in
+// the catalog.
 // Sessions are processed through the tile store, the same code path as
 // `limner colorize`; memory is bounded by the tile caches (--cache-mb),
 // not by the maps.
@@ -25,6 +18,7 @@
 #include <vector>
 
 #include "service/catalog.h"
+#include "service/data_layout.h"
 #include "service/job_queue.h"
 #include "storage/sqlite_db.h"
 
@@ -112,6 +106,7 @@ class SessionStore {
   // move the map aside and number runs, so a second one while the first is
   // under way is refused (Conflict naming `what`) rather than interleaved.
   std::unique_lock<std::mutex> LockSessionWrites(const std::string& sid, const std::string& what);
+  SessionLayout Paths(const std::string& sid) const;
   std::string SessionDir(const std::string& sid) const;
   std::string RunDir(const std::string& sid, int64_t run) const;
   std::shared_ptr<SessionData> Data(const std::string& sid);

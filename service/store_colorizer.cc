@@ -26,6 +26,7 @@
 #include "storage/candidate_spill.h"
 #include "storage/process_memory.h"
 #include "storage/spatial_index.h"
+#include "storage/store_layout.h"
 #include "storage/tile_cache.h"
 #include "storage/tile_store.h"
 
@@ -56,7 +57,9 @@ std::string ReadSmallFile(const std::string& path) {
   return std::string(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
 }
 
-std::string FingerprintPath(const std::string& dir) { return dir + "/source.fingerprint"; }
+std::string FingerprintPath(const std::string& dir) {
+  return storage::StoreLayout(dir).fingerprint();
+}
 
 // The scenes of one image cut from the store: the frustum query names the
 // tiles that can hold kept points; only those are read (through the cache),
@@ -196,7 +199,7 @@ PrepareStoreResult PrepareColoringStore(const std::string& map_path, const std::
     // neither may outlive the ingest they belong to.
     std::error_code ec;
     fs::remove(FingerprintPath(store_dir), ec);
-    fs::remove_all(store_dir + "/runs", ec);
+    fs::remove_all(storage::StoreLayout(store_dir).runs_dir(), ec);
     IngestOptions io = options.ingest;
     io.threads = options.threads;
     const IngestResult ingest = IngestMap(map_path, store_dir, io);

@@ -14,6 +14,7 @@
 #include "engine/core/check.h"
 #include "engine/core/parallel.h"
 #include "engine/io/atomic_file.h"
+#include "storage/store_layout.h"
 #include "storage/tile_cache.h"
 #include "storage/tile_store.h"
 
@@ -47,16 +48,12 @@ struct PackedCandidate {
 static_assert(sizeof(PackedCandidate) == 26, "packed candidate layout");
 static_assert(sizeof(BlockHeader) == 32, "block header layout");
 
-std::string BlockDir(const TileStore& s, uint32_t tile) {
-  return s.dir() + "/candidates/" + std::to_string(tile);
-}
+std::string BlockDir(const TileStore& s, uint32_t tile) { return s.layout().candidate_dir(tile); }
 std::string BlockPath(const TileStore& s, uint32_t tile, uint16_t image) {
-  return BlockDir(s, tile) + "/" + std::to_string(image) + ".blk";
+  return s.layout().candidate_block(tile, image);
 }
-std::string ColorsPath(const TileStore& s, uint32_t tile) {
-  return s.dir() + "/colors/" + std::to_string(tile) + ".bin";
-}
-std::string StatePath(const TileStore& s) { return s.dir() + "/colors/state.bin"; }
+std::string ColorsPath(const TileStore& s, uint32_t tile) { return s.layout().colors(tile); }
+std::string StatePath(const TileStore& s) { return s.layout().colors_state(); }
 
 std::string ReadAll(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
@@ -132,8 +129,8 @@ void CandidateStore::WriteFile(const std::string& path, const std::string& conte
 
 CandidateStore::CandidateStore(const TileStore& store, TileCache* cache)
     : store_(store), cache_(cache) {
-  fs::create_directories(store.dir() + "/candidates");
-  fs::create_directories(store.dir() + "/colors");
+  fs::create_directories(store.layout().candidates_dir());
+  fs::create_directories(store.layout().colors_dir());
 }
 
 std::vector<uint16_t> CandidateStore::ImagesOf(uint32_t tile) const {
@@ -268,11 +265,12 @@ AddImageResult CandidateStore::WriteBlocks(uint16_t image, const CandidateList& 
 }
 
 void CandidateStore::Clear() {
-  for (const char* sub : {"candidates", "colors"}) {
+  const StoreLayout layout = store_.layout();
+  for (const std::string& dir : {layout.candidates_dir(), layout.colors_dir()}) {
     std::error_code ec;
-    fs::remove_all(store_.dir() + "/" + sub, ec);
-    LIMNER_CHECK(!ec, store_.dir() << "/" << sub << ": cannot remove: " << ec.message());
-    fs::create_directories(store_.dir() + "/" + sub);
+    fs::remove_all(dir, ec);
+    LIMNER_CHECK(!ec, dir << ": cannot remove: " << ec.message());
+    fs::create_directories(dir);
   }
 }
 

@@ -19,6 +19,7 @@
 #include "engine/core/parallel.h"
 #include "engine/io/point_reader.h"
 #include "storage/spatial_index.h"
+#include "storage/store_layout.h"
 #include "storage/tile_catalog.h"
 #include "storage/tile_store.h"
 
@@ -202,14 +203,17 @@ int ChooseSplitLevel(const std::vector<Slot>& slots, size_t max_points) {
 }
 
 void ResetStoreDir(const std::string& dir) {
+  const StoreLayout layout(dir);
   fs::create_directories(dir);
-  for (const char* sub : {"tiles", "spill", "lod", "normals", "candidates", "colors"})
-    fs::remove_all(fs::path(dir) / sub);
-  for (const char* f : {"point_tiles.bin", "point_tiles.bin.tmp", "index.vdb", "index.vdb.tmp"})
-    fs::remove(fs::path(dir) / f);
-  fs::create_directories(fs::path(dir) / "tiles");
-  fs::create_directories(fs::path(dir) / "spill");
-  fs::create_directories(fs::path(dir) / "lod");
+  for (const std::string& sub :
+       {layout.tiles_dir(), layout.spill_dir(), layout.lod_dir(), layout.normals_dir(),
+        layout.candidates_dir(), layout.colors_dir()})
+    fs::remove_all(sub);
+  for (const std::string& f : {layout.point_tiles(), layout.point_tiles() + ".tmp", layout.index(),
+                               layout.index() + ".tmp"})
+    fs::remove(f);
+  for (const std::string& sub : {layout.tiles_dir(), layout.spill_dir(), layout.lod_dir()})
+    fs::create_directories(sub);
 }
 
 }  // namespace
@@ -270,8 +274,8 @@ class Ingester {
   const IngestOptions& options_;
   const double s_;  // tile edge of the read pass; the split may refine it
   const float cells_per_m_ = static_cast<float>(kSubCellsPerAxis / s_);
-  const std::string spill_dir_ = dir_ + "/spill";
-  const std::string point_tiles_tmp_ = dir_ + "/point_tiles.bin.tmp";
+  const StoreLayout layout_{dir_};
+  const std::string point_tiles_tmp_ = layout_.point_tiles() + ".tmp";
   IngestResult result_;
   std::unique_ptr<PointReader> reader_;
   MapHeader header_;
@@ -317,7 +321,7 @@ IngestResult Ingester::Run() {
   MakeDurable();
   result_.sync_seconds = Since(t2);
   CommitCatalog(nodes, lod_geometry);
-  fs::remove_all(spill_dir_);
+  fs::remove_all(layout_.spill_dir());
   result_.finalize_seconds = Since(t1);
   result_.seconds = Since(t0);
   return result_;
@@ -460,7 +464,7 @@ void Ingester::SpillLargest() {
   for (uint32_t i : order) {
     if (freed * 4 >= in_use) break;
     Slot& sl = slots_[i];
-    const std::string path = spill_dir_ + "/" + std::to_string(i) + ".spill";
+    const std::string path = layout_.ingest_spill(i);
     const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
     LIMNER_CHECK(fd >= 0, path << ": cannot open: " << std::strerror(errno));
     const size_t n = sl.buffered();
@@ -551,7 +555,7 @@ std::vector<Rec> Ingester::SlotRecords(size_t id) {
   std::vector<Rec> recs(sl.count);
   size_t at = 0;
   if (sl.spilled > 0) {
-    const std::string path = spill_dir_ + "/" + std::to_string(id) + ".spill";
+    const std::string path = layout_.ingest_spill(id);
     const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
     LIMNER_CHECK(fd >= 0, path << ": cannot open: " << std::strerror(errno));
     const size_t want = sl.spilled * sizeof(Rec);
@@ -658,7 +662,7 @@ void Ingester::Emit(TileData& tile, const TileKey& key, const Eigen::AlignedBox3
   info.bounds = bounds;
   info.point_count = tile.size();
   info.file = TileFileName(tile.id);
-  WriteTileFile(dir_ + "/" + info.file + ".tmp", tile);
+  WriteTileFile(layout_.tile_file(info.file) + ".tmp", tile);
   if (lod_) lod_->AddTile(tile);
   index_->AddTile(info, tile);
   std::lock_guard<std::mutex> lock(max_mutex_);
@@ -706,10 +710,10 @@ void Ingester::MakeDurable() {
   ::close(fd);
   LIMNER_CHECK(rc == 0, dir_ << ": syncfs failed: " << std::strerror(errno));
   for (const TileInfo& info : infos_)
-    fs::rename(dir_ + "/" + info.file + ".tmp", dir_ + "/" + info.file);
-  fs::rename(point_tiles_tmp_, dir_ + "/point_tiles.bin");
-  index_->Write(dir_ + "/index.vdb");
-  FsyncPath(dir_ + "/tiles");
+    fs::rename(layout_.tile_file(info.file) + ".tmp", layout_.tile_file(info.file));
+  fs::rename(point_tiles_tmp_, layout_.point_tiles());
+  index_->Write(layout_.index());
+  FsyncPath(layout_.tiles_dir());
   FsyncPath(dir_);
 }
 

@@ -14,6 +14,7 @@
 
 #include "engine/core/check.h"
 #include "storage/sqlite_db.h"
+#include "storage/store_layout.h"
 #include "storage/tile_catalog.h"
 #include "storage/tile_store.h"
 #include "storage/vdb_init.h"
@@ -23,7 +24,7 @@ namespace {
 
 using NodeKey = std::tuple<int, int32_t, int32_t, int32_t>;  // depth, x, y, z
 
-std::string RefsPath(const std::string& dir) { return dir + "/lod/refs.bin"; }
+std::string RefsPath(const std::string& dir) { return StoreLayout(dir).lod_refs(); }
 
 std::string Fmt(double v) {
   char buf[64];

@@ -11,6 +11,7 @@
 #include <mutex>
 
 #include "engine/core/check.h"
+#include "storage/store_layout.h"
 #include "storage/tile_catalog.h"
 #include "storage/tile_store.h"
 #include "storage/vdb_init.h"
@@ -102,7 +103,7 @@ struct SpatialIndex::Impl {
 SpatialIndex::SpatialIndex(const TileStore& store) : impl_(std::make_unique<Impl>()) {
   EnsureOpenVdbInitialized();
   impl_->store = &store;
-  const std::string path = store.dir() + "/index.vdb";
+  const std::string path = store.layout().index();
   openvdb::io::File file(path);
   try {
     file.open(false);

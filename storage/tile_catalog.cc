@@ -1,11 +1,12 @@
 #include "storage/tile_catalog.h"
 
 #include "engine/core/check.h"
+#include "storage/store_layout.h"
 #include "storage/tile_store.h"
 
 namespace limner::storage {
 
-std::string CatalogPath(const std::string& dir) { return dir + "/tiles.sqlite"; }
+std::string CatalogPath(const std::string& dir) { return StoreLayout(dir).catalog(); }
 
 std::unique_ptr<Database> OpenTileCatalog(const std::string& dir) {
   auto db = std::make_unique<Database>(CatalogPath(dir));

@@ -21,6 +21,7 @@
 #include "engine/core/check.h"
 #include "engine/core/parallel.h"
 #include "engine/io/atomic_file.h"
+#include "storage/store_layout.h"
 #include "storage/tile_cache.h"
 #include "storage/tile_store.h"
 
@@ -28,11 +29,9 @@ namespace limner::storage {
 namespace fs = std::filesystem;
 namespace {
 
-std::string NormalsPath(const TileStore& store, uint32_t id) {
-  return store.dir() + "/normals/" + std::to_string(id) + ".bin";
-}
-std::string ParamsPath(const TileStore& store) { return store.dir() + "/normals/params"; }
-std::string CompletePath(const TileStore& store) { return store.dir() + "/normals/complete"; }
+std::string NormalsPath(const TileStore& store, uint32_t id) { return store.layout().normals(id); }
+std::string ParamsPath(const TileStore& store) { return store.layout().normals_params(); }
+std::string CompletePath(const TileStore& store) { return store.layout().normals_complete(); }
 
 std::string ParamsText(const TileNormalOptions& o) {
   std::ostringstream s;
@@ -185,9 +184,9 @@ TileNormalResult EstimateTileNormals(const TileStore& store, TileCache* cache,
   if (ReadAll(ParamsPath(store)) != params) {
     // Normals of other options (or of an unknown run) are not resumed.
     std::error_code ec;
-    fs::remove_all(store.dir() + "/normals", ec);
+    fs::remove_all(store.layout().normals_dir(), ec);
     LIMNER_CHECK(!ec, store.dir() << "/normals: cannot remove: " << ec.message());
-    fs::create_directories(store.dir() + "/normals");
+    fs::create_directories(store.layout().normals_dir());
     WriteFileAtomically(ParamsPath(store), params);
   }
   std::error_code ec;
@@ -268,7 +267,7 @@ TileNormalResult EstimateTileNormals(const TileStore& store, TileCache* cache,
       },
       1);
   // One sync makes every tile's file durable before the stage says complete.
-  const int dfd = ::open((store.dir() + "/normals").c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  const int dfd = ::open(store.layout().normals_dir().c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
   if (dfd >= 0) {
     ::syncfs(dfd);
     ::close(dfd);

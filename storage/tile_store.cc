@@ -11,6 +11,7 @@
 #include <cstring>
 
 #include "engine/core/check.h"
+#include "storage/store_layout.h"
 #include "storage/tile_catalog.h"
 
 namespace limner::storage {
@@ -224,7 +225,7 @@ TileStore::TileStore(const std::string& dir) : dir_(dir) {
   for (const TileInfo& t : tiles_) key_index_.emplace_back(PackTileKey(t.key), t.id);
   std::sort(key_index_.begin(), key_index_.end());
 
-  const std::string map_path = dir + "/point_tiles.bin";
+  const std::string map_path = StoreLayout(dir).point_tiles();
   const int fd = ::open(map_path.c_str(), O_RDONLY | O_CLOEXEC);
   LIMNER_CHECK(fd >= 0, map_path << ": cannot open: " << std::strerror(errno));
   struct stat st {};
@@ -276,10 +277,11 @@ TileKey TileStore::KeyOf(const Eigen::Vector3d& p) const {
 
 TileData TileStore::ReadTile(uint32_t id) const {
   const TileInfo& info = tile(id);
-  TileData t = ReadTileFile(dir_ + "/" + info.file);
+  TileData t = ReadTileFile(layout().tile_file(info.file));
   LIMNER_CHECK(t.id == id && t.size() == info.point_count,
-               dir_ << "/" << info.file << ": tile " << t.id << " with " << t.size()
-                    << " points, the catalog says tile " << id << " with " << info.point_count);
+               layout().tile_file(info.file)
+                   << ": tile " << t.id << " with " << t.size() << " points, the catalog says tile "
+                   << id << " with " << info.point_count);
   return t;
 }
 
@@ -298,7 +300,7 @@ void TileStore::TilesOf(const std::vector<uint32_t>& source_indices,
   for (uint32_t k = 0; k < n; ++k) order[k] = k;
   std::sort(order.begin(), order.end(),
             [&](uint32_t a, uint32_t b) { return source_indices[a] < source_indices[b]; });
-  const std::string path = dir_ + "/point_tiles.bin";
+  const std::string path = layout().point_tiles();
   const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
   LIMNER_CHECK(fd >= 0, path << ": cannot open: " << std::strerror(errno));
   constexpr size_t kWindow = 16384;  // entries per read: 64 KB

@@ -22,6 +22,8 @@
 #include <string>
 #include <vector>
 
+#include "storage/store_layout.h"
+
 namespace limner::storage {
 
 // Version of the store's on-disk layout and catalog schema.
@@ -85,6 +87,7 @@ class TileStore {
   TileStore& operator=(const TileStore&) = delete;
 
   const std::string& dir() const { return dir_; }
+  StoreLayout layout() const { return StoreLayout(dir_); }
   double tile_size() const { return tile_size_; }
   uint64_t point_count() const { return point_count_; }
   bool has_intensity() const { return has_intensity_; }

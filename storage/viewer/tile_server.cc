@@ -24,6 +24,7 @@
 #include "storage/candidate_store.h"
 #include "storage/errors.h"
 #include "storage/lod.h"
+#include "storage/store_layout.h"
 #include "storage/tile_cache.h"
 #include "storage/tile_store.h"
 
@@ -289,7 +290,7 @@ const TileServer::Tree& TileServer::tree() {
 }
 
 std::string TileServer::StoreIdentity(const std::string& dir) {
-  const uint64_t v = FileVersion(dir + "/lod/refs.bin");
+  const uint64_t v = FileVersion(StoreLayout(dir).lod_refs());
   return v ? Hex(v) : "";
 }
 
@@ -322,7 +323,7 @@ TileServer::TileServer(const std::string& dir, TileServerOptions options)
   // sample reads 16 whole tiles (seconds on a 100 M map, before the first
   // node), so BuildNodeFiles records it for the next server of this ingest.
   {
-    std::ifstream in(dir_ + "/nodes/gray.txt");
+    std::ifstream in(StoreLayout(dir_).gray_nodes());
     std::string id;
     float lo = 0, hi = 0;
     if (in >> id >> lo >> hi && id == identity_ && hi > lo) {
@@ -358,11 +359,11 @@ TileServer::~TileServer() = default;
 
 void TileServer::WriteGray() const {
   std::error_code ec;
-  std::filesystem::create_directories(dir_ + "/nodes", ec);
+  std::filesystem::create_directories(StoreLayout(dir_).nodes_dir(), ec);
   std::ostringstream gray;
   gray.precision(9);
   gray << identity_ << " " << gray_lo_ << " " << gray_hi_ << "\n";
-  WriteFileReplacing(dir_ + "/nodes/gray.txt", gray.str());  // a cache: may fail
+  WriteFileReplacing(StoreLayout(dir_).gray_nodes(), gray.str());  // a cache: may fail
 }
 
 std::shared_ptr<const TileServer::Versions> TileServer::CurrentVersions() {
@@ -371,8 +372,8 @@ std::shared_ptr<const TileServer::Versions> TileServer::CurrentVersions() {
   // whether any tile may have changed. Timestamps are coarse (a few ms), so
   // a snapshot taken within 2 s of the last change is rechecked (at most
   // every 250 ms) instead of trusted.
-  const int64_t colors_ns = DirMtimeNs(dir_ + "/colors");
-  const int64_t cand_ns = DirMtimeNs(dir_ + "/candidates");
+  const int64_t colors_ns = DirMtimeNs(StoreLayout(dir_).colors_dir());
+  const int64_t cand_ns = DirMtimeNs(StoreLayout(dir_).candidates_dir());
   std::unique_lock<std::mutex> lock(versions_mutex_, std::defer_lock);
   if (versions_) {
     if (!lock.try_lock()) return versions_;  // another thread is rescanning
@@ -387,10 +388,10 @@ std::shared_ptr<const TileServer::Versions> TileServer::CurrentVersions() {
   auto v = std::make_shared<Versions>();
   const LodGeometry& g = lod_->geometry();
   const TileGeometry* geo = geo_.get();
-  v->state = ContentVersion(dir_ + "/colors/state.bin");
+  v->state = ContentVersion(StoreLayout(dir_).colors_state());
   for (const auto& [packed, tile] : geo->tile_of_node) {
-    const uint64_t cv = FileVersion(dir_ + "/colors/" + std::to_string(tile) + ".bin");
-    const uint64_t bv = FileVersion(dir_ + "/candidates/" + std::to_string(tile));
+    const uint64_t cv = FileVersion(StoreLayout(dir_).colors(tile));
+    const uint64_t bv = FileVersion(StoreLayout(dir_).candidate_dir(tile));
     if (cv) ++v->colored_tiles;
     const uint64_t tv = (cv | bv) ? Mix(cv, bv) : 0;  // 0: nothing colored the tile yet
     v->tile[tile] = tv;
@@ -725,7 +726,8 @@ bool TileServer::IsCoarse(const LodNode& n) const { return n.depth <= lod_->geom
 
 std::string TileServer::NodeFilePath(const std::string& key, MergeMode mode,
                                      const std::string& version) const {
-  return dir_ + "/nodes/" + key + "." + MergeModeName(mode) + "." + version + kNodeFileSuffix;
+  return StoreLayout(dir_).nodes_dir() + "/" + key + "." + MergeModeName(mode) + "." + version +
+         kNodeFileSuffix;
 }
 
 std::string TileServer::ReadNodeFile(const std::string& path, uint32_t points) const {
@@ -749,7 +751,7 @@ void TileServer::Finalize(EncodedNode* node) const {
 
 void TileServer::WriteNodeFile(const std::string& key, MergeMode mode, const EncodedNode& node) {
   std::error_code ec;
-  std::filesystem::create_directories(dir_ + "/nodes", ec);
+  std::filesystem::create_directories(StoreLayout(dir_).nodes_dir(), ec);
   const std::string path = NodeFilePath(key, mode, node.version);
   if (!WriteFileReplacing(path, node.body)) return;  // a cache: failing to write costs only time
   std::lock_guard<std::mutex> lock(files_mutex_);
@@ -800,7 +802,7 @@ NodeFilesSummary TileServer::WriteNodeFiles(const std::vector<MergeMode>& modes)
   const auto v = CurrentVersions();
   const LodGeometry& g = lod_->geometry();
   std::error_code ec;
-  fs::create_directories(dir_ + "/nodes", ec);
+  fs::create_directories(StoreLayout(dir_).nodes_dir(), ec);
 
   // Every coarse node whose files for the current version are not all
   // there yet, with the slots its references fill, grouped by tile.
@@ -872,7 +874,7 @@ NodeFilesSummary TileServer::WriteNodeFiles(const std::vector<MergeMode>& modes)
     }
   }
   // Older versions (and files of a previous ingest) are of no use any more.
-  for (const auto& e : fs::directory_iterator(dir_ + "/nodes", ec)) {
+  for (const auto& e : fs::directory_iterator(StoreLayout(dir_).nodes_dir(), ec)) {
     const std::string name = e.path().filename().string();
     const bool node_file =
         name.size() > 4 && name.compare(name.size() - 4, 4, kNodeFileSuffix) == 0;
