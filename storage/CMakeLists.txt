@@ -3,7 +3,7 @@
 # normals with halo, candidate blocks and spills.
 add_library(limner_storage STATIC
   candidate_spill.cc candidate_store.cc errors.cc ingest.cc lod.cc process_memory.cc
-  spatial_index.cc sqlite_db.cc store_nearest.cc tile_cache.cc tile_catalog.cc tile_normals.cc
+  spatial_index.cc sqlite_db.cc store_nearest.cc tile_catalog.cc tile_normals.cc
   tile_store.cc)
 target_link_libraries(limner_storage
   PUBLIC limner_pipeline

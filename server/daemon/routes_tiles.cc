@@ -25,6 +25,7 @@
 #include <memory>
 #include <mutex>
 
+#include "engine/core/lru_cache.h"
 #include "server/daemon/api_error.h"
 #include "server/daemon/byte_ranges.h"
 #include "server/daemon/compressed.h"
@@ -43,73 +44,52 @@ class TileServers {
  public:
   std::shared_ptr<storage::TileServer> Get(service::SessionStore& sessions,
                                            const std::string& sid) {
-    {
-      std::lock_guard<std::mutex> lock(mutex_);
-      const auto it = servers_.find(sid);
-      if (it != servers_.end() && it->second.server &&
-          storage::TileServer::StoreIdentity(it->second.dir) == it->second.server->identity()) {
-        it->second.used = ++clock_;
-        return it->second.server;
-      }
-    }
+    if (auto open = servers_.Find(sid))
+      if (open->server && storage::TileServer::StoreIdentity(open->dir) == open->server->identity())
+        return open->server;
     const std::string dir = sessions.TileStoreDir(sid);  // NotFound for unknown sessions
     const storage::StoreStatus status = storage::InspectStore(dir);
     if (!status.complete) throw ApiError(404, "no_tile_store", "session has no tile store yet");
     const std::string identity = storage::TileServer::StoreIdentity(dir);
     if (identity.empty())
       throw ApiError(404, "no_lod", "the session's tile store has no LOD hierarchy");
-    std::lock_guard<std::mutex> lock(mutex_);
-    Slot& slot = servers_[sid];
-    slot.used = ++clock_;
-    slot.dir = dir;
-    if (!slot.server || slot.server->identity() != identity) {
-      storage::TileServerOptions options;
-      options.compress = Gzip;
-      slot.server = std::make_shared<storage::TileServer>(dir, options);
-    }
-    auto server = slot.server;
-    while (servers_.size() > kMaxSessions) {
-      auto oldest = servers_.begin();
-      for (auto it = servers_.begin(); it != servers_.end(); ++it)
-        if (it->second.used < oldest->second.used) oldest = it;
-      servers_.erase(oldest);
-    }
-    return server;
+    storage::TileServerOptions options;
+    options.compress = Gzip;
+    auto slot = std::make_shared<Slot>();
+    slot->dir = dir;
+    slot->server = std::make_shared<storage::TileServer>(dir, options);
+    // Two requests may open the same session at once: one server is kept.
+    return servers_.Put(sid, slot, Budget(options))->server;
   }
 
  private:
-  static constexpr size_t kMaxSessions = 4;  // each holds up to ~130 MiB of caches
+  // A server's own caches bound what it holds.
+  static size_t Budget(const storage::TileServerOptions& o) {
+    return o.node_cache_bytes + o.tile_cache_bytes;
+  }
   struct Slot {
     std::string dir;
     std::shared_ptr<storage::TileServer> server;
-    uint64_t used = 0;
   };
-  std::mutex mutex_;
-  std::map<std::string, Slot> servers_;
-  uint64_t clock_ = 0;
+  static constexpr size_t kMaxSessions = 4;  // each holds up to ~190 MiB of caches
+  LruCache<std::string, Slot> servers_{kMaxSessions * Budget(storage::TileServerOptions())};
 };
 
 // Compressed hierarchies by ETag: viewers poll it while a session processes.
 class PayloadCache {
  public:
-  explicit PayloadCache(size_t capacity = 8) : capacity_(capacity) {}
+  explicit PayloadCache(size_t capacity_bytes) : payloads_(capacity_bytes) {}
   std::shared_ptr<const Payload> Get(const std::string& etag, const std::string& body) {
-    {
-      std::lock_guard<std::mutex> lock(mutex_);
-      for (const auto& [k, p] : entries_)
-        if (k == etag) return p;
-    }
-    auto payload = MakePayload(body);  // outside the lock: gzip of a large JSON
-    std::lock_guard<std::mutex> lock(mutex_);
-    entries_.insert(entries_.begin(), {etag, payload});
-    if (entries_.size() > capacity_) entries_.pop_back();
-    return payload;
+    // Compressed outside the cache's lock: gzip of a large JSON.
+    return payloads_.GetOrLoad(etag, [&](size_t* bytes) {
+      auto payload = MakePayload(body);
+      *bytes = payload->body.size() + payload->gzip.size();
+      return payload;
+    });
   }
 
  private:
-  size_t capacity_;
-  std::mutex mutex_;
-  std::vector<std::pair<std::string, std::shared_ptr<const Payload>>> entries_;
+  LruCache<std::string, Payload> payloads_;
 };
 
 void CheckNodeKey(const std::string& key) {
@@ -183,29 +163,25 @@ double NumberParam(const httplib::Request& req, const char* name, double fallbac
 
 // The last few decoded images: a provenance panel asks for several crops of
 // the same image in a row.
+// Decoded source images by path and modification time, bounded in bytes.
 class ImageCache {
  public:
-  cv::Mat Get(const std::string& path) {
+  std::shared_ptr<const cv::Mat> Get(const std::string& path) {
     std::error_code ec;
     const auto mtime = std::filesystem::last_write_time(path, ec);
     if (ec) throw ApiError(404, "not_found", "the image file is missing");
     const std::string key = path + "@" + std::to_string(mtime.time_since_epoch().count());
-    {
-      std::lock_guard<std::mutex> lock(mutex_);
-      for (const auto& [k, m] : entries_)
-        if (k == key) return m;
-    }
-    cv::Mat image = cv::imread(path, cv::IMREAD_COLOR);
-    if (image.empty()) throw ApiError(400, "bad_image", "the image cannot be decoded");
-    std::lock_guard<std::mutex> lock(mutex_);
-    entries_.insert(entries_.begin(), {key, image});
-    if (entries_.size() > 4) entries_.pop_back();
-    return image;
+    return images_.GetOrLoad(key, [&](size_t* bytes) {
+      auto image = std::make_shared<const cv::Mat>(cv::imread(path, cv::IMREAD_COLOR));
+      if (image->empty()) throw ApiError(400, "bad_image", "the image cannot be decoded");
+      *bytes = image->total() * image->elemSize();
+      return image;
+    });
   }
 
  private:
-  std::mutex mutex_;
-  std::vector<std::pair<std::string, cv::Mat>> entries_;
+  static constexpr size_t kBytes = size_t{256} << 20;  // ~36 decoded 1920x1200 images
+  LruCache<std::string, cv::Mat> images_{kBytes};
 };
 
 // size x size source pixels around (u, v) (outside the image: gray), each
@@ -244,7 +220,7 @@ using SharedServers = std::shared_ptr<TileServers>;
 
 // hierarchy.json and its chunks: what the viewer's octree loads first.
 void AddHierarchyRoutes(Router& router, DaemonContext& ctx, const SharedServers& servers) {
-  auto hierarchies = std::make_shared<PayloadCache>();
+  auto hierarchies = std::make_shared<PayloadCache>(size_t{32} << 20);
   router.Add("GET", "/api/v1/sessions/{sid}/tiles/hierarchy.json",
              [&ctx, servers, hierarchies](const httplib::Request& req, httplib::Response& res,
                                           const httplib::ContentReader*) {
@@ -258,7 +234,7 @@ void AddHierarchyRoutes(Router& router, DaemonContext& ctx, const SharedServers&
 
   // Chunks are small (8 kB for 200 nodes) but many viewers poll them while a
   // session processes: compressed once per content, like the hierarchy.
-  auto chunks = std::make_shared<PayloadCache>(256);
+  auto chunks = std::make_shared<PayloadCache>(size_t{8} << 20);
   router.Add("GET", "/api/v1/sessions/{sid}/tiles/hierarchy/{key}.bin",
              [&ctx, servers, chunks](const httplib::Request& req, httplib::Response& res,
                                      const httplib::ContentReader*) {
@@ -392,7 +368,9 @@ void AddCropRoute(Router& router, DaemonContext& ctx) {
                if (format.empty()) format = "png";
                if (format != "png" && format != "jpeg")
                  throw ApiError(400, "bad_param", "query parameter 'format' must be png or jpeg");
-               const cv::Mat image = images->Get(ctx.store->ImageFilePath(req.matches[1], name));
+               const std::shared_ptr<const cv::Mat> decoded =
+                   images->Get(ctx.store->ImageFilePath(req.matches[1], name));
+               const cv::Mat& image = *decoded;
                if (u < -size || v < -size || u > image.cols + size || v > image.rows + size)
                  throw ApiError(400, "bad_param", "pixel (u, v) lies outside the image");
                std::vector<uchar> bytes;

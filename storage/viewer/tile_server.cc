@@ -219,11 +219,6 @@ struct TileServer::TileColors {
   size_t bytes() const { return rgb.size() + image.size() * 2 + score.size() + 64; }
 };
 
-struct TileServer::CacheEntry {
-  std::shared_ptr<const EncodedNode> node;
-  uint64_t used = 0;
-};
-
 // Geometry that never changes for one ingest: which tile each node lies in
 // and tight bounds (node cube clipped to the union of its tiles' points).
 struct TileServer::TileGeometry {
@@ -295,7 +290,10 @@ std::string TileServer::StoreIdentity(const std::string& dir) {
 }
 
 TileServer::TileServer(const std::string& dir, TileServerOptions options)
-    : dir_(dir), options_(std::move(options)) {
+    : dir_(dir),
+      options_(std::move(options)),
+      nodes_(options_.node_cache_bytes),
+      colors_(options_.tile_cache_bytes / 2) {
   identity_ = StoreIdentity(dir);
   store_ = std::make_unique<TileStore>(dir);
   lod_ = std::make_unique<LodHierarchy>(dir);
@@ -677,12 +675,9 @@ std::string TileServer::NodeVersion(const std::string& key) {
 
 std::shared_ptr<const TileServer::TileColors> TileServer::Colors(uint32_t tile, MergeMode mode,
                                                                  uint64_t version) {
-  const uint64_t key = (uint64_t(tile) << 2) | uint64_t(mode);
-  {
-    std::lock_guard<std::mutex> lock(cache_mutex_);
-    const auto it = colors_.find(key);
-    if (it != colors_.end() && it->second->version == version) return it->second;
-  }
+  const std::string key =
+      std::to_string(tile) + "|" + MergeModeName(mode) + "|" + std::to_string(version);
+  if (auto hit = colors_.Find(key)) return hit;
   auto c = std::make_shared<TileColors>();
   c->version = version;
   const size_t n = store_->tile(tile).point_count;
@@ -704,17 +699,8 @@ std::shared_ptr<const TileServer::TileColors> TileServer::Colors(uint32_t tile, 
       }
     }
   }
-  std::lock_guard<std::mutex> lock(cache_mutex_);
-  // Rarely full (the node LRU absorbs repeats): dropping everything keeps it simple.
-  if (colors_bytes_ + c->bytes() > options_.tile_cache_bytes / 2) {
-    colors_.clear();
-    colors_bytes_ = 0;
-  }
-  auto& slot = colors_[key];
-  if (slot) colors_bytes_ -= slot->bytes();
-  slot = c;
-  colors_bytes_ += c->bytes();
-  return c;
+  const size_t bytes = c->bytes();
+  return colors_.Insert(key, std::move(c), bytes);
 }
 
 // Nodes above the tiles span many of them; a node at the tile depth spans
@@ -896,17 +882,8 @@ std::shared_ptr<const EncodedNode> TileServer::Node(const std::string& key, Merg
   if (!n) throw NotFound("no LOD node '" + key + "' in this session's tile store");
   const auto v = CurrentVersions();
   const std::string version = VersionOf(*n, *v);
-  const std::string cache_key = key + "|" + MergeModeName(mode);
-  {
-    std::lock_guard<std::mutex> lock(cache_mutex_);
-    const auto it = cache_.find(cache_key);
-    if (it != cache_.end() && it->second->node->version == version) {
-      it->second->used = ++clock_;
-      ++stats_.hits;
-      return it->second->node;
-    }
-    ++stats_.misses;
-  }
+  const std::string cache_key = key + "|" + MergeModeName(mode) + "|" + version;
+  if (auto hit = nodes_.Find(cache_key)) return hit;
   // Encoded outside the lock: concurrent misses of one node may both encode.
   std::shared_ptr<const EncodedNode> node;
   if (IsCoarse(*n)) {
@@ -929,29 +906,18 @@ std::shared_ptr<const EncodedNode> TileServer::Node(const std::string& key, Merg
   } else {
     node = Encode(*n, mode, *v);
   }
-  std::lock_guard<std::mutex> lock(cache_mutex_);
-  auto& slot = cache_[cache_key];
-  if (slot) cache_bytes_ -= slot->node->bytes();
-  slot = std::make_shared<CacheEntry>();
-  slot->node = node;
-  slot->used = ++clock_;
-  cache_bytes_ += node->bytes();
-  while (cache_bytes_ > options_.node_cache_bytes && cache_.size() > 1) {
-    auto oldest = cache_.begin();  // a linear scan: the cache holds a few hundred nodes
-    for (auto it = cache_.begin(); it != cache_.end(); ++it)
-      if (it->second->used < oldest->second->used) oldest = it;
-    cache_bytes_ -= oldest->second->node->bytes();
-    cache_.erase(oldest);
-    ++stats_.evictions;
-  }
-  return node;
+  const size_t bytes = node->bytes();
+  return nodes_.Insert(cache_key, std::move(node), bytes);
 }
 
 TileServer::Stats TileServer::stats() const {
-  std::lock_guard<std::mutex> lock(cache_mutex_);
-  Stats s = stats_;
-  s.bytes = cache_bytes_;
-  s.entries = cache_.size();
+  const LruCacheStats c = nodes_.stats();
+  Stats s;
+  s.hits = c.hits;
+  s.misses = c.misses;
+  s.evictions = c.evictions;
+  s.bytes = c.bytes;
+  s.entries = c.entries;
   return s;
 }
 

@@ -74,6 +74,7 @@
 #include <vector>
 
 #include "engine/color/merge.h"
+#include "engine/core/lru_cache.h"
 
 namespace limner::storage {
 
@@ -233,14 +234,10 @@ class TileServer {
   std::once_flag tree_once_;
   std::unique_ptr<Tree> tree_;
 
-  mutable std::mutex cache_mutex_;
-  struct CacheEntry;
-  std::unordered_map<std::string, std::shared_ptr<CacheEntry>> cache_;
-  uint64_t clock_ = 0;
-  size_t cache_bytes_ = 0;
-  Stats stats_;
-  std::unordered_map<uint64_t, std::shared_ptr<const TileColors>> colors_;
-  size_t colors_bytes_ = 0;
+  // Keyed by node|mode|version and tile|mode|version: an entry of an old
+  // version is never served and ages out.
+  LruCache<std::string, EncodedNode> nodes_;
+  LruCache<std::string, TileColors> colors_;
 };
 
 }  // namespace limner::storage
