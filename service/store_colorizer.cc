@@ -23,6 +23,7 @@
 #include "engine/core/clock.h"
 #include "engine/core/parallel.h"
 #include "engine/io/atomic_file.h"
+#include "engine/io/ply_io.h"
 #include "storage/candidate_spill.h"
 #include "storage/process_memory.h"
 #include "storage/spatial_index.h"
@@ -124,18 +125,7 @@ class StoreSceneSource : public SceneSource {
   Eigen::Vector3d origin_;
 };
 
-// The same header WriteColoredPly writes, and its 39-byte records.
-std::string ColoredPlyHeader(uint64_t n) {
-  std::ostringstream out;
-  out << "ply\nformat binary_little_endian 1.0\ncomment written by Limner\n"
-      << "element vertex " << n << "\n"
-      << "property double x\nproperty double y\nproperty double z\n"
-      << "property uchar red\nproperty uchar green\nproperty uchar blue\n"
-      << "property uint source_index\nproperty int image_id\nproperty float score\n"
-      << "end_header\n";
-  return out.str();
-}
-constexpr size_t kPlyRecord = 3 * 8 + 3 + 4 + 4 + 4;
+constexpr size_t kPlyRecord = kColoredPlyRecordBytes;
 
 void PwriteAll(int fd, const char* data, size_t bytes, uint64_t offset, const std::string& path) {
   while (bytes > 0) {

@@ -1,13 +1,12 @@
 #include "engine/color/image_colorizer.h"
 
-#include <emmintrin.h>
-
 #include <algorithm>
 #include <cmath>
 #include <cstddef>
 #include <cstring>
 
 #include "engine/core/check.h"
+#include "engine/core/deinterleave.h"
 
 namespace limner {
 namespace {
@@ -88,24 +87,6 @@ inline float ZeroUnless(int keep, float x) {
   return x;
 }
 
-// xyz triples to three arrays, four points per step with SSE shuffles: the
-// compiler's own version of this loop is two floats wide and takes four
-// times the instructions.
-inline void Deinterleave(const float* xyz, size_t n, float* x, float* y, float* z) {
-  size_t j = 0;
-  for (; j + 4 <= n; j += 4) {
-    const __m128 a = _mm_loadu_ps(xyz + 3 * j);      // x0 y0 z0 x1
-    const __m128 b = _mm_loadu_ps(xyz + 3 * j + 4);  // y1 z1 x2 y2
-    const __m128 c = _mm_loadu_ps(xyz + 3 * j + 8);  // z2 x3 y3 z3
-    const __m128 b2b3c1c2 = _mm_shuffle_ps(b, c, _MM_SHUFFLE(2, 1, 3, 2));
-    const __m128 a1a2b0b1 = _mm_shuffle_ps(a, b, _MM_SHUFFLE(1, 0, 2, 1));
-    _mm_storeu_ps(x + j, _mm_shuffle_ps(a, b2b3c1c2, _MM_SHUFFLE(2, 0, 3, 0)));
-    _mm_storeu_ps(y + j, _mm_shuffle_ps(a1a2b0b1, b2b3c1c2, _MM_SHUFFLE(3, 1, 2, 0)));
-    _mm_storeu_ps(z + j, _mm_shuffle_ps(a1a2b0b1, c, _MM_SHUFFLE(3, 0, 3, 1)));
-  }
-  for (; j < n; ++j) x[j] = xyz[3 * j], y[j] = xyz[3 * j + 1], z[j] = xyz[3 * j + 2];
-}
-
 // Projected values of up to kBlock consecutive scene points. `keep` says
 // whether the point is in front of the camera and inside the image. For a
 // point not kept u, v and splat_px are 0 (so that loops over whole blocks
@@ -184,8 +165,8 @@ class PolynomialProjector {
     // Deinterleave first: with the stride-3 loads inside the math loop GCC
     // vectorizes it only two floats wide.
     alignas(32) float px[kBlock], py[kBlock], pz[kBlock], nx[kBlock], ny[kBlock], nz[kBlock];
-    Deinterleave(p, nb, px, py, pz);
-    Deinterleave(q, nb, nx, ny, nz);
+    DeinterleaveXyz(p, nb, px, py, pz);
+    DeinterleaveXyz(q, nb, nx, ny, nz);
     for (size_t j = 0; j < nb; ++j) {
       const float X = px[j], Y = py[j], Z = pz[j];
       const float xc = r00 * X + r01 * Y + r02 * Z + tx;

@@ -17,6 +17,7 @@
 #include <functional>
 #include <initializer_list>
 #include <limits>
+#include <sstream>
 #include <string_view>
 #include <vector>
 
@@ -961,6 +962,17 @@ std::vector<double> ReadPlyProperty(const std::string& path, const std::string& 
   return values;
 }
 
+std::string ColoredPlyHeader(uint64_t n) {
+  std::ostringstream out;
+  out << "ply\nformat binary_little_endian 1.0\ncomment written by Limner\n"
+      << "element vertex " << n << "\n"
+      << "property double x\nproperty double y\nproperty double z\n"
+      << "property uchar red\nproperty uchar green\nproperty uchar blue\n"
+      << "property uint source_index\nproperty int image_id\nproperty float score\n"
+      << "end_header\n";
+  return out.str();
+}
+
 void WriteColoredPly(const std::string& path, const ColoredCloud& cloud) {
   const size_t n = cloud.size();
   LIMNER_CHECK(cloud.rgb.size() == n && cloud.source_index.size() == n &&
@@ -971,12 +983,7 @@ void WriteColoredPly(const std::string& path, const ColoredCloud& cloud) {
                     << ")");
   AtomicFile file(path);
   std::ofstream& out = file.stream();
-  out << "ply\nformat binary_little_endian 1.0\ncomment written by Limner\n"
-      << "element vertex " << n << "\n"
-      << "property double x\nproperty double y\nproperty double z\n"
-      << "property uchar red\nproperty uchar green\nproperty uchar blue\n"
-      << "property uint source_index\nproperty int image_id\nproperty float score\n"
-      << "end_header\n";
+  out << ColoredPlyHeader(n);
   BlockWriter writer(&out);
   for (size_t i = 0; i < n; ++i) {
     const Eigen::Vector3d& p = cloud.positions[i];

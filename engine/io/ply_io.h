@@ -43,6 +43,10 @@ std::vector<double> ReadPlyProperty(const std::string& path, const std::string& 
 // int image_id; float score. Written to a temporary file then renamed, so a
 // failure never leaves a half-written file at path.
 void WriteColoredPly(const std::string& path, const ColoredCloud& cloud);
+// The header WriteColoredPly writes for n points; each record after it is
+// kColoredPlyRecordBytes: x y z (double), r g b, source_index, image_id, score.
+std::string ColoredPlyHeader(uint64_t n);
+constexpr size_t kColoredPlyRecordBytes = 3 * 8 + 3 + 4 + 4 + 4;
 
 // Streaming writer for plain maps (the synthetic generator's map.ply; maps can
 // have 100M+ points, so they need not be in memory at once). Writes
