@@ -10,6 +10,6 @@ target_link_libraries(limner_storage
   PRIVATE SQLite::SQLite3 OpenVDB::openvdb nlohmann_json::nlohmann_json)
 
 limner_add_tests(limner_storage_tests
-  SOURCES candidate_store_test.cc tile_store_test.cc LIBS limner_storage)
+  SOURCES candidate_store_test.cc lod_test.cc tile_store_test.cc LIBS limner_storage)
 
 add_subdirectory(viewer)

@@ -5,6 +5,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <charconv>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -45,6 +46,30 @@ void LodOptions::Validate() const {
 std::string LodNode::Key() const {
   return std::to_string(depth) + "-" + std::to_string(x) + "-" + std::to_string(y) + "-" +
          std::to_string(z);
+}
+
+std::optional<LodNode> ParseNodeKey(const std::string& key) {
+  if (key.size() > 64) return std::nullopt;
+  int32_t v[4];
+  const char* p = key.data();
+  const char* end = key.data() + key.size();
+  for (int i = 0; i < 4; ++i) {
+    if (i > 0) {
+      if (p == end || *p != '-') return std::nullopt;
+      ++p;
+    }
+    const auto [next, ec] = std::from_chars(p, end, v[i]);
+    if (ec != std::errc() || next == p) return std::nullopt;
+    p = next;
+  }
+  if (p != end || v[0] < 0) return std::nullopt;
+  LodNode n;
+  n.depth = v[0];
+  n.x = v[1];
+  n.y = v[2];
+  n.z = v[3];
+  if (n.Key() != key) return std::nullopt;  // "00", "-0", "+1": not the canonical spelling
+  return n;
 }
 
 struct LodBuilder::Impl {
@@ -344,9 +369,10 @@ LodHierarchy::LodHierarchy(const std::string& dir) : dir_(dir) {
 }
 
 const LodNode* LodHierarchy::Find(const std::string& key) const {
-  int d;
-  int32_t x, y, z;
-  if (std::sscanf(key.c_str(), "%d-%d-%d-%d", &d, &x, &y, &z) != 4) return nullptr;
+  const std::optional<LodNode> k = ParseNodeKey(key);
+  if (!k) return nullptr;
+  const int d = k->depth;
+  const int32_t x = k->x, y = k->y, z = k->z;
   const auto it =
       std::lower_bound(nodes_.begin(), nodes_.end(), std::make_tuple(d, x, y, z),
                        [](const LodNode& n, const std::tuple<int, int32_t, int32_t, int32_t>& k) {

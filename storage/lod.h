@@ -16,6 +16,7 @@
 #include <Eigen/Core>
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -43,6 +44,13 @@ struct LodNode {
   uint64_t byte_offset = 0;  // into lod/refs.bin, PointRef records
   std::string Key() const;   // "D-X-Y-Z"
 };
+
+// The node a "D-X-Y-Z" key names, in the one spelling LodNode::Key writes
+// (decimal, no leading zeros or signs but '-' of a negative coordinate,
+// within int32): "00-0-0-0", "0-0-0-0-7" or "4294967296-0-0-0" are no
+// node's keys, so a node is never found, or its file written, under a
+// second name. Only depth, x, y, z are set.
+std::optional<LodNode> ParseNodeKey(const std::string& key);
 
 struct LodGeometry {
   Eigen::Vector3d cube_origin = Eigen::Vector3d::Zero();

@@ -5,6 +5,7 @@
 // Eigen (via the storage headers) before httplib: httplib pulls in
 // <resolv.h>, whose `_res` macro breaks Eigen's product kernels.
 #include "storage/viewer/tile_server.h"
+#include "storage/lod.h"
 #include "storage/tile_store.h"
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -92,9 +93,13 @@ class PayloadCache {
   LruCache<std::string, Payload> payloads_;
 };
 
+// One spelling per node (ParseNodeKey): another would be answered, and its
+// node file written, once per spelling.
 void CheckNodeKey(const std::string& key) {
-  if (key.empty() || key.size() > 64 || key.find_first_not_of("0123456789-") != std::string::npos)
-    throw ApiError(400, "bad_param", "node key '" + key + "' must look like D-X-Y-Z");
+  if (!storage::ParseNodeKey(key))
+    throw ApiError(400, "bad_param",
+                   "node key '" + key.substr(0, 80) +
+                       "' must be D-X-Y-Z: four decimal integers without leading zeros");
 }
 
 bool MatchesEtag(const httplib::Request& req, const std::string& etag) {

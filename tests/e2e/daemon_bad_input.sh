@@ -183,6 +183,20 @@ NODE=$(curl -s -o "$OUT/node.bin" -w '%{size_download}' "$A/sessions/$GOOD/tiles
   fail "node Range past the end not 416"
 echo "ok: Range errors are 416 with their own request id and log line; JSON never cut"
 
+# Node keys have one spelling (issue 18 #6): other spellings of the root were
+# served and each wrote a node file of its own, filling the disk through
+# unauthenticated GETs.
+NODES_DIR="$OUT/data/sessions/$GOOD/store/nodes"
+before=$(ls "$NODES_DIR" 2>/dev/null | wc -l)
+for key in 00-0-0-0 0-0-0-0-7 4294967296-0-0-0 0-00-0-0 +0-0-0-0 0-0-0--0 0-0-0; do
+  expect 400 "D-X-Y-Z" -- "$A/sessions/$GOOD/tiles/nodes/$key.bin"
+done
+expect 400 "D-X-Y-Z" -- "$A/sessions/$GOOD/tiles/hierarchy/00-0-0-0.bin"
+[ "$(ls "$NODES_DIR" 2>/dev/null | wc -l)" = "$before" ] || fail "a non-canonical node key wrote a node file"
+[ "$(curl -s -o /dev/null -w '%{http_code}' "$A/sessions/$GOOD/tiles/nodes/0-0-0-0.bin")" = 200 ] ||
+  fail "the canonical root key is not served"
+echo "ok: non-canonical node keys are 400 and write nothing"
+
 # Methods no route takes: 405 at once (PATCH without a body must not wait for one).
 expect 405 "PATCH" -- -X PATCH --max-time 5 "$A/sessions"
 curl -s -D "$OUT/patch.h" -o /dev/null -X PATCH --max-time 5 -d '{}' "$A/sessions"
