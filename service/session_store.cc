@@ -831,6 +831,8 @@ std::string SessionStore::ExportPath(const std::string& sid, const std::string& 
   if (row.result != RunResult::kDone || !fs::is_regular_file(colored, ec))
     throw Conflict("session '" + sid + "' has no colored map yet: POST process and wait");
   if (format == "ply") return colored;
+  // The first exports of a format convert once: the others wait for it.
+  const std::lock_guard<std::mutex> converting(export_mutex_);
   if (format == "pcd") {
     const std::string pcd = Paths(sid).run(row.run).colored("pcd");
     if (fs::is_regular_file(pcd, ec)) return pcd;

@@ -126,6 +126,7 @@ class SessionStore {
   std::unique_ptr<Catalog> catalog_;
   std::unique_ptr<JobQueue> queue_;
   std::mutex cache_mutex_;
+  std::mutex export_mutex_;       // held while an export format is converted
   std::mutex write_locks_mutex_;  // guards write_locks_
   std::map<std::string, std::shared_ptr<std::mutex>> write_locks_;
   std::map<std::string, std::shared_ptr<SessionData>> cache_;

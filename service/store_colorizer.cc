@@ -429,7 +429,7 @@ ColoringSummary StoreColorizer::Finish(std::vector<ImageResult>* images,
 void StoreColorizer::WriteColoredPly(const std::string& path) const {
   const uint64_t n = store_->point_count();
   const std::string header = ColoredPlyHeader(n);
-  const std::string tmp = path + ".tmp" + std::to_string(::getpid());
+  const std::string tmp = UniqueTemporaryBeside(path);
   const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
   LIMNER_CHECK(fd >= 0, tmp << ": cannot create: " << std::strerror(errno));
   try {

@@ -10,6 +10,6 @@ target_link_libraries(limner_io
 target_include_directories(limner_io SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
 
 limner_add_tests(limner_io_tests
-  SOURCES bundle_test.cc camera_test.cc camera_yaml_test.cc las_io_test.cc las_writer_test.cc
+  SOURCES atomic_file_test.cc bundle_test.cc camera_test.cc camera_yaml_test.cc las_io_test.cc las_writer_test.cc
           pcd_io_test.cc ply_io_test.cc pose_io_test.cc
   LIBS limner_io)

@@ -5,6 +5,7 @@
 
 #include <cerrno>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -13,8 +14,19 @@
 
 namespace limner {
 
+std::string UniqueTemporaryBeside(const std::string& path) {
+  // mkstemp: a name no other thread or process writing the same target has
+  // (a name of the pid alone is shared by every thread of the process).
+  std::string name = path + ".tmp.XXXXXX";
+  const int fd = ::mkstemp(name.data());
+  LIMNER_CHECK(fd >= 0,
+               "cannot create a temporary file beside '" << path << "': " << std::strerror(errno));
+  ::close(fd);
+  return name;
+}
+
 AtomicFile::AtomicFile(const std::string& path)
-    : path_(path), tmp_path_(path + ".tmp." + std::to_string(::getpid())) {
+    : path_(path), tmp_path_(UniqueTemporaryBeside(path)) {
   out_.open(tmp_path_, std::ios::binary | std::ios::trunc);
   LIMNER_CHECK(out_.good(),
                "cannot open '" << tmp_path_ << "' for writing: " << std::strerror(errno));
@@ -49,7 +61,7 @@ void WriteFileAtomically(const std::string& path, const std::string& content) {
 }
 
 void WriteFileRenamed(const std::string& path, const std::string& content) {
-  const std::string tmp = path + ".tmp";
+  const std::string tmp = UniqueTemporaryBeside(path);
   {
     std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
     out.write(content.data(), static_cast<std::streamsize>(content.size()));

@@ -25,6 +25,10 @@ class AtomicFile {
   bool committed_ = false;
 };
 
+// A new empty file "PATH.tmp.XXXXXX" beside `path`, unique among all
+// writers (mkstemp); throws limner::Error naming path when it cannot be made.
+std::string UniqueTemporaryBeside(const std::string& path);
+
 // Convenience: the whole content at once.
 void WriteFileAtomically(const std::string& path, const std::string& content);
 

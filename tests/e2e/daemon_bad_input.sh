@@ -197,6 +197,25 @@ expect 400 "D-X-Y-Z" -- "$A/sessions/$GOOD/tiles/hierarchy/00-0-0-0.bin"
   fail "the canonical root key is not served"
 echo "ok: non-canonical node keys are 400 and write nothing"
 
+# The first exports of a format, asked by 8 clients at once (issue 18 #9):
+# they shared one temporary name, so most got 400 and one LAS came back
+# empty. Each must get the whole file, the same bytes.
+for fmt in pcd las; do
+  pids=()
+  for i in 1 2 3 4 5 6 7 8; do
+    curl -s -o "$OUT/export$i.$fmt" -w '%{http_code}' "$A/sessions/$GOOD/export?format=$fmt" >"$OUT/export$i.$fmt.code" &
+    pids+=($!)
+  done
+  wait "${pids[@]}"  # not a bare wait: the daemon runs in the background too
+  for i in 1 2 3 4 5 6 7 8; do
+    [ "$(cat "$OUT/export$i.$fmt.code")" = 200 ] || fail "concurrent $fmt export $i: $(cat "$OUT/export$i.$fmt.code") $(head -c 300 "$OUT/export$i.$fmt")"
+    cmp -s "$OUT/export1.$fmt" "$OUT/export$i.$fmt" || fail "concurrent $fmt exports differ"
+  done
+  [ -s "$OUT/export1.$fmt" ] || fail "concurrent $fmt export is empty"
+done
+ls "$OUT/data/sessions/$GOOD/runs/"*/ | grep -q '\.tmp' && fail "export temporaries left behind"
+echo "ok: 8 concurrent first exports of pcd and las each get the same whole file"
+
 # Methods no route takes: 405 at once (PATCH without a body must not wait for one).
 expect 405 "PATCH" -- -X PATCH --max-time 5 "$A/sessions"
 curl -s -D "$OUT/patch.h" -o /dev/null -X PATCH --max-time 5 -d '{}' "$A/sessions"
