@@ -8,6 +8,6 @@ target_include_directories(limner_align SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 
 # The synthetic align scenes come from the synthetic rig (limner_synth).
 limner_add_tests(limner_align_tests
-  SOURCES alignment_test.cc project_block_test.cc road_markings_test.cc road_structure_test.cc
+  SOURCES alignment_test.cc hard_cases_test.cc project_block_test.cc road_markings_test.cc road_structure_test.cc
           vertical_structure_test.cc
   LIBS limner_align limner_synth)

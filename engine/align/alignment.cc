@@ -72,6 +72,16 @@ void AlignOptions::Validate() const {
   LIMNER_CHECK(road_min_error_px >= 0 && road_max_edge_loss >= 0 && road_max_nid_loss >= 0,
                "road_min_error_px, road_max_edge_loss and road_max_nid_loss must be >= 0, got "
                    << road_min_error_px << ", " << road_max_edge_loss << ", " << road_max_nid_loss);
+  LIMNER_CHECK(sparse_min_edge_points >= 6 && sparse_min_edge_points <= min_edge_points,
+               "sparse_min_edge_points must be in [6, min_edge_points]");
+  LIMNER_CHECK(inlier_growth >= 1, "inlier_growth must be >= 1");
+  LIMNER_CHECK(max_informative_nid > 0 && max_informative_nid <= 1,
+               "max_informative_nid must be in (0, 1]");
+  LIMNER_CHECK(agreement_starts >= 0 && agreement_starts <= 4, "agreement_starts in [0, 4]");
+  LIMNER_CHECK(agreement_min_agree >= 0 && agreement_min_agree <= agreement_starts,
+               "agreement_min_agree must be in [0, agreement_starts]");
+  LIMNER_CHECK(agreement_turn_deg > 0 && agreement_tol_deg > 0,
+               "agreement_turn_deg and agreement_tol_deg must be > 0");
   if (road_fallback) road.Validate();
 }
 
@@ -643,12 +653,12 @@ int StageLevel(double gate_px, int levels) {
   return l;
 }
 
-}  // namespace
-
-AlignResult AlignImage(const Scene& scene, const Camera& camera,
-                       const Rigid3d& coarse_world_from_camera, const ImageView& image,
-                       const AlignOptions& options) {
-  options.Validate();
+// One run of the estimator from `coarse_world_from_camera`. With `guards`
+// false (the agreement test's extra starts) it returns the polished pose as
+// `world_from_camera` without judging it (`refined` stays false).
+AlignResult AlignFromStart(const Scene& scene, const Camera& camera,
+                           const Rigid3d& coarse_world_from_camera, const ImageView& image,
+                           const AlignOptions& options, bool guards) {
   LIMNER_CHECK(image.width == camera.width && image.height == camera.height,
                "image is " << image.width << "x" << image.height << " but camera '" << camera.name
                            << "' is " << camera.width << "x" << camera.height);
@@ -667,14 +677,7 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
   const LevelField& full = *fields[0];
   result.image_edge_pixels = pyramid.level(0).edge_pixels;
 
-  LidarEdgeOptions lo;
   const Pose start = FromWorldFromCamera(coarse_world_from_camera, scene.origin);
-  const EdgeSet e0 = Extract(scene, camera, start, lo);
-  result.edge_points = static_cast<int>(e0.size());
-  result.depth_edge_points = e0.depth;
-  result.intensity_edge_points = e0.intensity;
-  result.time_edges_ms = MsSince(t_start);
-
   // Photometric score of LiDAR intensity against image gray.
   const auto t_nid0 = Clock::now();
   NidImagePyramid nid_pyr;
@@ -683,9 +686,22 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
   nso.local_contrast_px = options.nid_local_contrast_px;
   NidContext ctx{&scene, &camera, &nid_pyr, nso};
   const NidSamples s0 = Collect(&ctx, start, options.nid_samples);
-  const bool use_nid = static_cast<int>(s0.size()) >= options.min_nid_samples;
+  bool use_nid = static_cast<int>(s0.size()) >= options.min_nid_samples;
   if (use_nid) result.nid_before = result.nid_after = NidAt(&ctx, s0, start, 0);
   result.nid_samples = static_cast<int>(s0.size());
+  // Intensity that shares next to no information with the image (NID near 1
+  // at the start) neither checks a pose nor marks edges: the scene is then
+  // aligned as one without intensity, on its depth edges, with those guards.
+  result.intensity_uninformative = use_nid && result.nid_before > options.max_informative_nid;
+  if (result.intensity_uninformative) use_nid = false;
+  LidarEdgeOptions lo;
+  lo.intensity_edges = !result.intensity_uninformative;
+  const auto t_edges = Clock::now();
+  const EdgeSet e0 = Extract(scene, camera, start, lo);
+  result.edge_points = static_cast<int>(e0.size());
+  result.depth_edge_points = e0.depth;
+  result.intensity_edge_points = e0.intensity;
+  result.time_edges_ms = MsSince(t_edges);
   // Translation steps of the photometric search move a point at the median
   // depth as far as one degree of rotation does.
   const double unit_m = std::clamp(MedianDepth(s0, start) * M_PI / 180.0, 0.02, 0.2);
@@ -702,7 +718,8 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
     result.reason = why;
     result.world_from_camera = coarse_world_from_camera;
     result.reprojection_error_px = start_error;
-    if (options.road_fallback && scene.intensity.size() == scene.size() && scene.size() > 0) {
+    if (guards && options.road_fallback && scene.intensity.size() == scene.size() &&
+        scene.size() > 0) {
       result.road_tried = true;
       result.road =
           AlignRoadStructure(scene, camera, coarse_world_from_camera, image, options.road);
@@ -749,7 +766,12 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
   };
   if (result.image_edge_pixels < options.min_image_edge_pixels)
     return reject("too few image edges: " + std::to_string(result.image_edge_pixels));
-  if (result.edge_points < options.min_edge_points)
+  // A sparse scan is estimated too when the photometric score can check it;
+  // the agreement guard (AlignImage) then has the last word.
+  result.sparse = use_nid && result.edge_points < options.min_edge_points;
+  const int min_edge_points =
+      result.sparse ? options.sparse_min_edge_points : options.min_edge_points;
+  if (result.edge_points < min_edge_points)
     return reject("too few edges: " + std::to_string(result.edge_points));
 
   // Coarse search over rotation at the coarsest level, then each seed is
@@ -871,7 +893,7 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
     const int level = StageLevel(gates[stage], levels);
     for (int it = 0; it < options.outer_iterations; ++it) {
       update_edges(T);
-      if (static_cast<int>(edges.size()) < options.min_edge_points) break;
+      if (static_cast<int>(edges.size()) < min_edge_points) break;
       RefineSetup rs;
       rs.rotation_only = stage == 0;
       rs.want_hessian = stage == 2;
@@ -1008,6 +1030,11 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
   result.nid_evaluations = ctx.evaluations;
   result.nid_reused = ctx.reused;
 
+  if (!guards) {
+    result.world_from_camera = ToWorldFromCamera(T, scene.origin);
+    result.time_ms = MsSince(t_start);
+    return result;
+  }
   update_edges(T);
   const EdgeSet& e_final = edges;
   const ChamferStats after = Chamfer(e_final, T, camera, full, kScoreClip, options.inlier_gate_px);
@@ -1052,8 +1079,15 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
   // degrees away.
   const double min_inliers =
       use_nid ? options.min_inlier_fraction : options.edge_only_min_inlier_fraction;
-  const int min_edges = use_nid ? options.min_edge_points : options.edge_only_min_edge_points;
-  if (!(result.inlier_fraction >= min_inliers)) {
+  const int min_edges = result.sparse ? options.sparse_min_edge_points
+                        : use_nid     ? options.min_edge_points
+                                      : options.edge_only_min_edge_points;
+  // With the photometric check, edge points that land on image edges clearly
+  // more often than at the start also pass: in a cluttered image the fraction
+  // stays low at the right pose (the agreement guard checks such results).
+  const bool inliers_grew =
+      use_nid && result.inlier_fraction >= options.inlier_growth * before.inlier_fraction;
+  if (!result.sparse && !(result.inlier_fraction >= min_inliers) && !inliers_grew) {
     std::ostringstream m;
     m << "too few edge points on image edges at the refined pose: " << result.inlier_fraction
       << (use_nid ? "" : " (no intensity: needs ") << (use_nid ? "" : std::to_string(min_inliers))
@@ -1096,6 +1130,102 @@ AlignResult AlignImage(const Scene& scene, const Camera& camera,
   result.reprojection_error_px = after.inlier_rms;
   result.time_ms = MsSince(t_start);
   return result;
+}
+
+// Weak evidence: a sparse scene, or edges that mostly miss the image's edges.
+bool EvidenceIsWeak(const AlignResult& r, const AlignOptions& options) {
+  return r.sparse || r.inlier_fraction < options.min_inlier_fraction;
+}
+
+// The start turned by `deg` about the k-th tetrahedral axis of the camera
+// frame, so that the extra starts surround the coarse pose evenly.
+Rigid3d TurnedStart(const Rigid3d& world_from_camera, int k, double deg) {
+  static const double kAxes[4][3] = {{1, 1, 1}, {1, -1, -1}, {-1, 1, -1}, {-1, -1, 1}};
+  const Eigen::Vector3d axis =
+      Eigen::Vector3d(kAxes[k % 4][0], kAxes[k % 4][1], kAxes[k % 4][2]).normalized();
+  Rigid3d out = world_from_camera;
+  out.rotation =
+      (world_from_camera.rotation * Eigen::Quaterniond(Eigen::AngleAxisd(deg * M_PI / 180, axis)))
+          .normalized();
+  return out;
+}
+
+double AngleBetweenDeg(const Rigid3d& a, const Rigid3d& b) {
+  return Eigen::AngleAxisd(a.rotation * b.rotation.inverse()).angle() * 180.0 / M_PI;
+}
+
+// Mean of nearby poses: normalized quaternion sum (signs aligned with the
+// first) and mean centre.
+Rigid3d MeanPose(const std::vector<Rigid3d>& poses) {
+  Eigen::Vector4d q_sum = Eigen::Vector4d::Zero();
+  Eigen::Vector3d t_sum = Eigen::Vector3d::Zero();
+  for (const Rigid3d& p : poses) {
+    Eigen::Vector4d q = p.rotation.coeffs();
+    if (q.dot(poses[0].rotation.coeffs()) < 0) q = -q;
+    q_sum += q;
+    t_sum += p.translation;
+  }
+  Eigen::Quaterniond mean;
+  mean.coeffs() = q_sum.normalized();
+  return Rigid3d(mean, t_sum / static_cast<double>(poses.size()));
+}
+
+// Multi-start agreement: the estimator, run again from starts around the
+// coarse pose, must end near the accepted pose. On a sparse scan whose
+// scores are flat, runs from nearby starts scatter by degrees and the image
+// stays coarse; a real basin pulls them together. Measured on the OS-64 and
+// VLP-16 tuning frames: every result made worse than its start scattered by
+// more than agreement_tol_deg.
+void CheckAgreement(const Scene& scene, const Camera& camera,
+                    const Rigid3d& coarse_world_from_camera, const ImageView& image,
+                    const AlignOptions& options, AlignResult* r) {
+  std::ostringstream spread;
+  int agree = 0;
+  std::vector<Rigid3d> agreeing = {r->world_from_camera};
+  for (int k = 0; k < options.agreement_starts; ++k) {
+    const AlignResult q = AlignFromStart(
+        scene, camera, TurnedStart(coarse_world_from_camera, k, options.agreement_turn_deg), image,
+        options, /*guards=*/false);
+    const double d = AngleBetweenDeg(q.world_from_camera, r->world_from_camera);
+    r->agreement_spread_deg = std::max(r->agreement_spread_deg, d);
+    if (d <= options.agreement_tol_deg) {
+      ++agree;
+      agreeing.push_back(q.world_from_camera);
+    }
+    spread << (k ? ", " : "") << d;
+  }
+  r->agreement_runs = options.agreement_starts;
+  if (agree >= options.agreement_min_agree && options.agreement_starts > 0) {
+    r->world_from_camera = MeanPose(agreeing);
+    return;
+  }
+  std::ostringstream m;
+  m << "weak evidence (" << (r->sparse ? "sparse scene, " : "") << r->edge_points
+    << " edge points, " << r->inlier_fraction << " on image edges) and only " << agree << " of "
+    << options.agreement_starts << " starts turned " << options.agreement_turn_deg
+    << " deg end within " << options.agreement_tol_deg << " deg of it (need "
+    << options.agreement_min_agree << "; " << (options.agreement_starts ? spread.str() : "none")
+    << " deg)";
+  r->refined = false;
+  r->method = AlignMethod::kNone;
+  r->reason = m.str();
+  r->world_from_camera = coarse_world_from_camera;
+}
+
+}  // namespace
+
+AlignResult AlignImage(const Scene& scene, const Camera& camera,
+                       const Rigid3d& coarse_world_from_camera, const ImageView& image,
+                       const AlignOptions& options) {
+  options.Validate();
+  const auto t0 = Clock::now();
+  AlignResult r =
+      AlignFromStart(scene, camera, coarse_world_from_camera, image, options, /*guards=*/true);
+  if (r.refined && r.method == AlignMethod::kEdges && EvidenceIsWeak(r, options)) {
+    CheckAgreement(scene, camera, coarse_world_from_camera, image, options, &r);
+    r.time_ms = MsSince(t0);
+  }
+  return r;
 }
 
 }  // namespace limner

@@ -40,7 +40,7 @@ struct AlignOptions {
   // Photometric (NID) stages and guard, used when the scene has intensity
   // for at least min_nid_samples visible points: a moved pose is accepted
   // only if its NID is lower than the start's by min_nid_gain.
-  int min_nid_samples = 2000;
+  int min_nid_samples = 300;
   int nid_samples = 40000, nid_coarse_samples = 12000;
   int nid_fine_samples = 20000;  // the full-resolution polish (most evaluations)
   double min_nid_gain = 0.002;
@@ -104,6 +104,29 @@ struct AlignOptions {
   double road_min_error_px = 10.0;
   double road_max_edge_loss = 0.03, road_max_nid_loss = 0.005;
   RoadStructureOptions road;
+  // Sparse scans (a 16-beam spinning LiDAR sees ~2 k points and ~150 edge
+  // points in a narrow view): a scene with fewer than min_edge_points edge
+  // points but at least sparse_min_edge_points, and at least min_nid_samples
+  // photometric samples, is still estimated; its count guards use the floor.
+  int sparse_min_edge_points = 20;
+  // A scene whose intensity scores a NID above this at the start is treated
+  // as one without intensity (issue 17: 0.997 at the start and at the
+  // reference on a 64-beam street scan; 0.9997 with random intensity).
+  double max_informative_nid = 0.995;
+  // The inlier-fraction guard also passes a photometric result whose fraction
+  // grew by this factor from the start (clutter-rich images keep the
+  // absolute fraction low at the right pose too: 0.10-0.27 on the OS-64 garage).
+  double inlier_growth = 1.25;
+  // Multi-start agreement, the guard of weak evidence (a sparse scene, or an
+  // inlier fraction below min_inlier_fraction): the estimator runs again from
+  // agreement_starts starts turned agreement_turn_deg about tetrahedral axes
+  // of the camera; at least agreement_min_agree of them must end within
+  // agreement_tol_deg of the result, or the image stays coarse. The accepted
+  // pose is the mean of the result and the runs that agree with it (on the
+  // real tuning frames: median refined error 0.50 -> 0.35 deg). 0 starts
+  // turns the test off (and weak results are then refused).
+  int agreement_starts = 4, agreement_min_agree = 3;
+  double agreement_turn_deg = 1.0, agreement_tol_deg = 1.0;
   void Validate() const;
 };
 
@@ -130,6 +153,10 @@ struct AlignResult {
   double inlier_fraction = 0;  // edge points within inlier_gate_px at the end
   double condition = 0;        // smallest / largest eigenvalue of the scaled Hessian
   int seeds_tried = 0;
+  bool sparse = false;  // estimated in the sparse tier (fewer than min_edge_points edges)
+  bool intensity_uninformative = false;  // NID near 1 at the start: aligned on depth edges only
+  int agreement_runs = 0;                // extra starts run by the agreement guard
+  double agreement_spread_deg = 0;       // farthest of their results from this one
   double nid_before = 1, nid_after = 1;  // photometric score at start and end (lower is better)
   int nid_samples = 0, nid_evaluations = 0;
   int nid_reused = 0;  // of the evaluations, revisits answered from the search's memo

@@ -88,7 +88,8 @@ void ExtractLidarEdges(const Scene& scene, const Camera& camera,
   }
 
   // 3. Visible points; intensity range over them.
-  const bool with_intensity = scene.intensity.size() == scene.size() && !scene.intensity.empty();
+  const bool with_intensity =
+      o.intensity_edges && (scene.intensity.size() == scene.size() && !scene.intensity.empty());
   std::vector<uint32_t> visible;
   visible.reserve(pts.size());
   for (uint32_t k = 0; k < pts.size(); ++k) {

@@ -27,6 +27,7 @@ struct LidarEdgeOptions {
   float jump_m = 0.3f;  // a depth edge: the neighbour is farther by jump_m + rel * z
   float jump_rel = 0.05f;
   int probe_cells = 2;               // probe this many cells beyond the point's own splat
+  bool intensity_edges = true;       // false: depth edges only (intensity without signal)
   float intensity_contrast = 0.10f;  // fraction of the visible intensity range (P2..P98)
   float intensity_keep = 0.6f;       // and at most this fraction of the contrasts above it
   int intensity_probe_cells = 8;     // search this far for the neighbour along rows/columns

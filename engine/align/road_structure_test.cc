@@ -98,7 +98,8 @@ TEST(RoadStructure, AlignImageFallsBackToTheRoad) {
   const test::RenderedStreet s = test::MakeRenderedStreet();
   const Rigid3d start = Start(s.world_from_camera, 2, -2, 2);
   AlignOptions o;
-  o.min_edge_points = 1000000;  // the edge stages refuse at once
+  o.min_edge_points = 1000000;  // the edge stages (and their sparse tier) refuse at once
+  o.sparse_min_edge_points = 1000000;
   o.edge_only_min_edge_points = 1000000;
   o.road = TestOptions();
   const AlignResult r = AlignImage(s.scene, s.camera, start, s.view(), o);
@@ -127,7 +128,8 @@ TEST(RoadStructure, AlignImageRefusesARoadPoseTheEdgesContradict) {
         test::PaintedRoad(p.x(), p.y() - 0.35) ? 1.0f : test::AsphaltIntensity(p.x(), p.y());
   }
   AlignOptions o;
-  o.min_edge_points = 1000000;  // the edge stages refuse at once
+  o.min_edge_points = 1000000;  // the edge stages (and their sparse tier) refuse at once
+  o.sparse_min_edge_points = 1000000;
   o.edge_only_min_edge_points = 1000000;
   o.road = TestOptions();
   const AlignResult r = AlignImage(s.scene, s.camera, s.world_from_camera, s.view(), o);

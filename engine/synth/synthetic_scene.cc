@@ -82,6 +82,69 @@ std::vector<Box> StreetBoxes(bool featureless) {
   return boxes;
 }
 
+// Cars that moved between the scan and the image: the first `n` are only in
+// the LiDAR's boxes, the next `n` only in the image's.
+void AddMovingCars(int n, std::vector<Box>* lidar_boxes, std::vector<Box>* image_boxes) {
+  for (int k = 0; k < 2 * n; ++k) {
+    const double x = 8.0 + 5.5 * (k / 2) + (k % 2) * 2.5;
+    const double y = (k % 2) ? 2.2 : -3.0;
+    const Box car{{x, y - 0.9, 0}, {x + 4.2, y + 0.9, 1.5}, 3, (k % 2) ? 200.0 : 60.0};
+    (k < n ? lidar_boxes : image_boxes)->push_back(car);
+  }
+}
+
+struct SceneSink {
+  Scene* scene;
+  const Rigid3d* camera_from_world;
+  std::mt19937* rng;
+  std::normal_distribution<double>* noise;
+  bool uncorrelated;
+  uint32_t id = 0;
+  void Add(const Box& b, const Eigen::Vector3d& p, const Eigen::Vector3f& normal, double spacing) {
+    const Eigen::Vector3d pc = *camera_from_world * p;
+    if (pc.z() < 0.5 || pc.z() > 70) return;  // behind or far beyond the view
+    std::uniform_real_distribution<double> any(0, 255);
+    scene->point_ids.push_back(id++);
+    scene->positions.push_back((p - scene->origin).cast<float>());
+    scene->normals.push_back(normal);
+    scene->spacing.push_back(static_cast<float>(spacing));
+    scene->intensity.push_back(
+        static_cast<float>(uncorrelated ? any(*rng) : Texture(b, p) + 3 * (*noise)(*rng)));
+  }
+};
+
+// One revolution of a spinning LiDAR at `origin`: `beams` rings over +-15 deg
+// of elevation, 0.2 deg azimuth steps over the half space in front (+x).
+void ScanBeams(const std::vector<Box>& boxes, const Eigen::Vector3d& origin, int beams,
+               SceneSink* sink) {
+  const double az_step = 0.2 * M_PI / 180;
+  for (int r = 0; r < beams; ++r) {
+    const double el = (-15.0 + 30.0 * (r + 0.5) / beams) * M_PI / 180;
+    for (double az = -M_PI / 2; az < M_PI / 2; az += az_step) {
+      const Eigen::Vector3d d(std::cos(el) * std::cos(az), std::cos(el) * std::sin(az),
+                              std::sin(el));
+      double best = std::numeric_limits<double>::infinity();
+      const Box* hit = nullptr;
+      for (const Box& b : boxes) {
+        double t;
+        if (IntersectBox(b, origin, d, &t) && t < best && t < 100) best = t, hit = &b;
+      }
+      if (!hit) continue;
+      const Eigen::Vector3d p = origin + best * d;
+      // The face hit: the box coordinate closest to its bound.
+      Eigen::Vector3f normal = Eigen::Vector3f::Zero();
+      double closest = std::numeric_limits<double>::infinity();
+      for (int a = 0; a < 3; ++a) {
+        for (int side = 0; side < 2; ++side) {
+          const double e = std::fabs(p[a] - (side ? hit->hi[a] : hit->lo[a]));
+          if (e < closest) closest = e, normal.setZero(), normal[a] = side ? 1.0f : -1.0f;
+        }
+      }
+      sink->Add(*hit, p, normal, best * az_step);
+    }
+  }
+}
+
 }  // namespace
 
 SyntheticAlignScene MakeSyntheticAlignScene(const SyntheticAlignOptions& o) {
@@ -104,7 +167,9 @@ SyntheticAlignScene MakeSyntheticAlignScene(const SyntheticAlignOptions& o) {
                                 Eigen::AngleAxisd(0.04, Eigen::Vector3d::UnitY()));
   s.world_from_camera = Rigid3d(Eigen::Quaterniond(R) * tilt, Eigen::Vector3d(0.3, -0.4, 1.6));
 
-  const std::vector<Box> boxes = StreetBoxes(o.featureless);
+  std::vector<Box> boxes = StreetBoxes(o.featureless);
+  std::vector<Box> image_boxes = boxes;
+  AddMovingCars(o.moving_cars, &boxes, &image_boxes);
   std::mt19937 rng(o.seed);
   std::normal_distribution<double> noise(0, 1);
 
@@ -120,8 +185,10 @@ SyntheticAlignScene MakeSyntheticAlignScene(const SyntheticAlignOptions& o) {
   s.scene.origin = Eigen::Vector3d(10, 0, 0);
   std::uniform_real_distribution<double> jitter(-0.3, 0.3);
   const Rigid3d cw = s.world_from_camera.Inverse();
-  uint32_t id = 0;
+  SceneSink sink{&s.scene, &cw, &rng, &noise, o.uncorrelated_intensity};
+  if (o.beams > 0) ScanBeams(boxes, s.world_from_camera.translation, o.beams, &sink);
   for (const Box& b : boxes) {
+    if (o.beams > 0) break;
     for (int axis = 0; axis < 3; ++axis) {
       for (int side = 0; side < 2; ++side) {
         const int a1 = (axis + 1) % 3, a2 = (axis + 2) % 3;
@@ -136,13 +203,7 @@ SyntheticAlignScene MakeSyntheticAlignScene(const SyntheticAlignOptions& o) {
             p[axis] = side ? b.hi[axis] : b.lo[axis];
             p[a1] = std::clamp(b.lo[a1] + (i + jitter(rng)) * len1 / n1, b.lo[a1], b.hi[a1]);
             p[a2] = std::clamp(b.lo[a2] + (j + jitter(rng)) * len2 / n2, b.lo[a2], b.hi[a2]);
-            const Eigen::Vector3d pc = cw * p;
-            if (pc.z() < 0.5 || pc.z() > 70) continue;  // behind or far beyond the view
-            s.scene.point_ids.push_back(id++);
-            s.scene.positions.push_back((p - s.scene.origin).cast<float>());
-            s.scene.normals.push_back(normal);
-            s.scene.spacing.push_back(static_cast<float>(spacing));
-            s.scene.intensity.push_back(static_cast<float>(Texture(b, p) + 3 * noise(rng)));
+            sink.Add(b, p, normal, spacing);
           }
         }
       }
@@ -160,7 +221,7 @@ SyntheticAlignScene MakeSyntheticAlignScene(const SyntheticAlignOptions& o) {
         const Eigen::Vector2d uv(u - 0.25 + 0.5 * (k & 1), v - 0.25 + 0.5 * (k >> 1));
         const Eigen::Vector3d d = Rwc * c.PixelToRay(uv);
         double best = std::numeric_limits<double>::infinity(), val = 215;  // sky
-        for (const Box& b : boxes) {
+        for (const Box& b : image_boxes) {
           double t;
           if (IntersectBox(b, o_w, d, &t) && t < best) {
             best = t;

@@ -33,6 +33,17 @@ struct SyntheticAlignOptions {
   bool featureless = false;  // one uniform wall filling the view instead of the street
   double noise_sigma = 2.0;  // image noise (0-255)
   unsigned seed = 3;
+  // Hard cases seen on real rigs (issue 17):
+  // > 0: a single scan of a spinning LiDAR with this many beams (spread evenly
+  // over +-15 deg of elevation, 0.2 deg azimuth steps) at the camera's centre,
+  // instead of the dense surface sampling; `points` is then ignored.
+  int beams = 0;
+  // LiDAR intensity drawn at random per point: no correlation with the image.
+  bool uncorrelated_intensity = false;
+  // Cars parked in the street that the LiDAR saw but that had left when the
+  // image was taken (in the scene only), and as many that arrived after the
+  // scan (in the image only).
+  int moving_cars = 0;
 };
 
 SyntheticAlignScene MakeSyntheticAlignScene(const SyntheticAlignOptions& options);

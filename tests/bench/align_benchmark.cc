@@ -129,6 +129,20 @@ int RunBundle(int argc, char** argv) {
         // A huge value refuses every edge result at once: the road fallback alone.
         al.min_edge_points = static_cast<int>(v);
         al.edge_only_min_edge_points = std::max(al.edge_only_min_edge_points, al.min_edge_points);
+        al.sparse_min_edge_points =
+            std::min(std::max(al.sparse_min_edge_points, 6), al.min_edge_points);
+        if (v >= 1e5) al.sparse_min_edge_points = al.min_edge_points;
+      } else if (name == "agreement_starts") {
+        al.agreement_starts = static_cast<int>(v);
+        al.agreement_min_agree = std::min(al.agreement_min_agree, al.agreement_starts);
+      } else if (name == "agreement_min_agree") {
+        al.agreement_min_agree = static_cast<int>(v);
+      } else if (name == "agreement_tol_deg") {
+        al.agreement_tol_deg = v;
+      } else if (name == "agreement_turn_deg") {
+        al.agreement_turn_deg = v;
+      } else if (name == "max_informative_nid") {
+        al.max_informative_nid = v;
       } else if (name == "road_fallback") {
         al.road_fallback = v != 0;
       } else if (name == "road_pole_weight") {
