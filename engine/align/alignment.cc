@@ -646,6 +646,27 @@ Pose NidSearch(NidContext* ctx, const SampleSet& s, const Pose& T0, const NidSea
   return pose_of(base);
 }
 
+// The lowest NID over a coarse grid of rotations about the start
+// (+-search_rotation_deg in 1.5 deg steps, the coarsest level): whether the
+// intensity shares information with the image anywhere in the search region.
+// At the start alone a wrong pose looks uninformative too.
+double BestNidOverRotations(NidContext* ctx, const NidSamples& s0, const Pose& start,
+                            const AlignOptions& options) {
+  const NidLinearSet probe = Linearize(*ctx, Subsample(s0, 3000), start);
+  const int level = ctx->pyramid->num_levels() - 1;
+  const double step = 1.5;
+  const int n = static_cast<int>(std::floor(options.search_rotation_deg / step + 1e-9));
+  double best = NidAt(ctx, probe, start, level);
+  for (int i = -n; i <= n; ++i)
+    for (int j = -n; j <= n; ++j)
+      for (int k = -n; k <= n; ++k) {
+        const double r = M_PI / 180 * step;
+        const double xi[6] = {i * r, j * r, k * r, 0, 0, 0};
+        best = std::min(best, NidAt(ctx, probe, Apply(xi, start), level));
+      }
+  return best;
+}
+
 int StageLevel(double gate_px, int levels) {
   // Coarsest level at which the gate still spans >= ~7 level pixels.
   int l = 0;
@@ -692,7 +713,8 @@ AlignResult AlignFromStart(const Scene& scene, const Camera& camera,
   // Intensity that shares next to no information with the image (NID near 1
   // at the start) neither checks a pose nor marks edges: the scene is then
   // aligned as one without intensity, on its depth edges, with those guards.
-  result.intensity_uninformative = use_nid && result.nid_before > options.max_informative_nid;
+  if (use_nid) result.nid_probe = BestNidOverRotations(&ctx, s0, start, options);
+  result.intensity_uninformative = use_nid && result.nid_probe > options.max_informative_nid;
   if (result.intensity_uninformative) use_nid = false;
   LidarEdgeOptions lo;
   lo.intensity_edges = !result.intensity_uninformative;

@@ -109,9 +109,10 @@ struct AlignOptions {
   // points but at least sparse_min_edge_points, and at least min_nid_samples
   // photometric samples, is still estimated; its count guards use the floor.
   int sparse_min_edge_points = 20;
-  // A scene whose intensity scores a NID above this at the start is treated
-  // as one without intensity (issue 17: 0.997 at the start and at the
-  // reference on a 64-beam street scan; 0.9997 with random intensity).
+  // A scene whose intensity scores a NID above this everywhere on a coarse
+  // grid of rotations about the start is treated as one without intensity
+  // (issue 17: 0.997 at the start and at the reference on a 64-beam street
+  // scan; random intensity on the synthetic street: ~0.999).
   double max_informative_nid = 0.995;
   // The inlier-fraction guard also passes a photometric result whose fraction
   // grew by this factor from the start (clutter-rich images keep the
@@ -154,7 +155,8 @@ struct AlignResult {
   double condition = 0;        // smallest / largest eigenvalue of the scaled Hessian
   int seeds_tried = 0;
   bool sparse = false;  // estimated in the sparse tier (fewer than min_edge_points edges)
-  bool intensity_uninformative = false;  // NID near 1 at the start: aligned on depth edges only
+  bool intensity_uninformative = false;  // NID near 1 everywhere: aligned on depth edges only
+  double nid_probe = 1;  // lowest NID of the coarse rotation grid (BestNidOverRotations)
   int agreement_runs = 0;                // extra starts run by the agreement guard
   double agreement_spread_deg = 0;       // farthest of their results from this one
   double nid_before = 1, nid_after = 1;  // photometric score at start and end (lower is better)

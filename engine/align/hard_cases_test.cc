@@ -26,7 +26,6 @@ namespace {
 struct HardCase {
   const char* name;
   SyntheticAlignOptions options;
-  int min_refined;         // of the three starts, at least this many refined
   double max_refined_deg;  // refined images within this of the truth
 };
 

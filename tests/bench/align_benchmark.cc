@@ -218,6 +218,9 @@ int RunBundle(int argc, char** argv) {
         << ", \"displacement_before_px\": " << r.disp_before_px << ", \"error_rot_cam_deg\": ["
         << r.error_rot_cam_deg.x() << ", " << r.error_rot_cam_deg.y() << ", "
         << r.error_rot_cam_deg.z() << "]"
+        << ", \"nid_before\": " << r.result.nid_before << ", \"nid_probe\": " << r.result.nid_probe
+        << ", \"sparse\": " << (r.result.sparse ? "true" : "false")
+        << ", \"agreement_spread_deg\": " << r.result.agreement_spread_deg
         << ", \"time_ms\": " << r.result.time_ms << ", \"method\": \""
         << AlignMethodName(r.result.method) << "\"";
       if (r.has_compare)
