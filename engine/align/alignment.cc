@@ -647,14 +647,15 @@ Pose NidSearch(NidContext* ctx, const SampleSet& s, const Pose& T0, const NidSea
 }
 
 // The lowest NID over a coarse grid of rotations about the start
-// (+-search_rotation_deg in 1.5 deg steps, the coarsest level): whether the
+// (+-search_rotation_deg in wide_step_deg steps, at least 1 deg, on the
+// coarsest level, wide_samples samples): whether the
 // intensity shares information with the image anywhere in the search region.
 // At the start alone a wrong pose looks uninformative too.
 double BestNidOverRotations(NidContext* ctx, const NidSamples& s0, const Pose& start,
                             const AlignOptions& options) {
-  const NidLinearSet probe = Linearize(*ctx, Subsample(s0, 3000), start);
+  const NidLinearSet probe = Linearize(*ctx, Subsample(s0, options.wide_samples), start);
   const int level = ctx->pyramid->num_levels() - 1;
-  const double step = 1.5;
+  const double step = std::max(1.0, options.wide_step_deg);
   const int n = static_cast<int>(std::floor(options.search_rotation_deg / step + 1e-9));
   double best = NidAt(ctx, probe, start, level);
   for (int i = -n; i <= n; ++i)

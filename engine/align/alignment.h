@@ -112,8 +112,10 @@ struct AlignOptions {
   // A scene whose intensity scores a NID above this everywhere on a coarse
   // grid of rotations about the start is treated as one without intensity
   // (issue 17: 0.997 at the start and at the reference on a 64-beam street
-  // scan; random intensity on the synthetic street: ~0.999).
-  double max_informative_nid = 0.995;
+  // scan). Measured on this grid: random intensity on the synthetic street
+  // 0.9979-0.9980; the synthetic street from 5 deg starts at most 0.9948; the
+  // real VLP-16, OS-64 and OpenCalib frames 0.964-0.986. A narrow margin.
+  double max_informative_nid = 0.9965;
   // The inlier-fraction guard also passes a photometric result whose fraction
   // grew by this factor from the start (clutter-rich images keep the
   // absolute fraction low at the right pose too: 0.10-0.27 on the OS-64 garage).
@@ -156,9 +158,9 @@ struct AlignResult {
   int seeds_tried = 0;
   bool sparse = false;  // estimated in the sparse tier (fewer than min_edge_points edges)
   bool intensity_uninformative = false;  // NID near 1 everywhere: aligned on depth edges only
-  double nid_probe = 1;  // lowest NID of the coarse rotation grid (BestNidOverRotations)
-  int agreement_runs = 0;                // extra starts run by the agreement guard
-  double agreement_spread_deg = 0;       // farthest of their results from this one
+  double nid_probe = 1;             // lowest NID of the coarse rotation grid (BestNidOverRotations)
+  int agreement_runs = 0;           // extra starts run by the agreement guard
+  double agreement_spread_deg = 0;  // farthest of their results from this one
   double nid_before = 1, nid_after = 1;  // photometric score at start and end (lower is better)
   int nid_samples = 0, nid_evaluations = 0;
   int nid_reused = 0;  // of the evaluations, revisits answered from the search's memo
