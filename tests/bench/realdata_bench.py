@@ -48,24 +48,28 @@ def summarize(rows):
     within = sum(r['status'] == 'refined' and r['rotation_error_deg'] <= 0.5 for r in rows)
     worse = sum(r['rotation_error_deg'] > r['rotation_error_before_deg'] + 0.05 for r in rows)
     t = sorted(r['time_ms'] for r in rows)
+    er = sorted(r['rotation_error_deg'] for r in rows if r['status'] == 'refined')
     return {'starts': n, 'refined': refined, 'refined_within_0_5_deg': within, 'worse': worse,
             'median_deg': e[n // 2] if n else 0, 'worst_deg': e[-1] if n else 0,
+            'worst_refined_deg': er[-1] if er else float('nan'),
             'median_ms': t[n // 2] if n else 0}
 
 
 def table(title, groups):
     print(f'\n{title}')
     print(f'  {"scene":22s} {"split":6s} {"starts":>6s} {"refined":>8s} {"<=0.5deg":>9s} '
-          f'{"median":>7s} {"worst":>7s} {"worse":>6s} {"ms":>6s}')
+          f'{"median":>7s} {"worst":>7s} {"worst-r":>7s} {"worse":>6s} {"ms":>6s}')
     for name in sorted(groups):
         s = summarize(groups[name])
         split = 'tune' if name in TUNE else ('report' if '/' in name else 'all')
         if '(' in name:
             split = name.split('(')[-1].rstrip(')')
         n = max(1, s['starts'])
+        wr = '-' if s['worst_refined_deg'] != s['worst_refined_deg'] else f'{s["worst_refined_deg"]:.2f}'
         print(f'  {name:22s} {split:6s} {s["starts"]:6d} {100 * s["refined"] / n:7.0f}% '
               f'{100 * s["refined_within_0_5_deg"] / n:8.0f}% {s["median_deg"]:7.2f} '
-              f'{s["worst_deg"]:7.2f} {100 * s["worse"] / n:5.0f}% {s["median_ms"]:6.0f}')
+              f'{s["worst_deg"]:7.2f} {wr:>7s} {100 * s["worse"] / n:5.0f}% '
+              f'{s["median_ms"]:6.0f}')
 
 
 def main():
@@ -78,7 +82,10 @@ def main():
     ap.add_argument('--jobs', type=int, default=2)
     ap.add_argument('--json')
     ap.add_argument('--only', default='')
+    ap.add_argument('--from-json', help='print the tables of a saved --json run instead')
     a = ap.parse_args()
+    if a.from_json:
+        return report(json.load(open(a.from_json)), a, 'saved run ' + a.from_json)
     if not os.access(a.bin, os.X_OK):
         print(f'realdata_bench: {a.bin} not built'); return 2
     all_bundles = [b for b in bundles(a.data) if a.only in b]
@@ -103,8 +110,16 @@ def main():
             for r in rows:
                 r.update(bundle=b, start_deg=d, start_m=m, seed=s, kind=futs[f])
                 results.append(r)
-    print(f'real-data estimation benchmark: {len(jobs)} runs, {len(results)} starts, '
-          f'{time.time() - t0:.0f} s ({a.jobs} jobs); rotation error against the published reference')
+    if a.json:
+        with open(a.json, 'w') as f:
+            json.dump(results, f)
+    return report(results, a, f'{len(jobs)} runs, {time.time() - t0:.0f} s ({a.jobs} jobs)')
+
+
+def report(results, a, what):
+    print(f'real-data estimation benchmark: {what}, {len(results)} starts; rotation error of the '
+          'final pose against the published reference (a coarse image counts with its start)')
+    print('  worst = worst final error over all starts; worst-r = worst refined image')
     given = {}
     for r in results:
         if r['kind'] == 'given':
@@ -130,9 +145,6 @@ def main():
         if r['kind'] == 'grid':
             by_start.setdefault(f'{r["start_deg"]:g} deg {100 * r["start_m"]:g} cm', []).append(r)
     table('(4) random starts, every scene, by start size', by_start)
-    if a.json:
-        with open(a.json, 'w') as f:
-            json.dump(results, f)
     return 0
 
 

@@ -47,14 +47,21 @@ for name in $BLURRED; do
   # it moves in the joint step like a coarse one.
   method=$(json "$OUT/nojoint.json" \
     "[i for i in j['images'] if i['name'] == '$name'][0]['alignment']['method']")
-  check "$name not held by its own alignment ($before, method '$method')" \
-    "'$before' == 'coarse' or '$method' == 'road'"
+  # Since the multi-start agreement guard (issue 17) a dark frame may also be
+  # placed by its own edges (measured: img_0022 at 0.067 deg, 0.6 cm, its
+  # edges 0.05 on image edges, agreed by 4 starts): then it holds, and the
+  # joint step's figures are its own.
+  own=$(json "$OUT/nojoint.errors.json" "j['$name']['deg']")
+  held=$(python3 -c "print('$before' == 'refined' and '$method' == 'edges')")
+  check "$name not held by its own alignment, or held within 0.2 deg ($before, method '$method', $own deg)" \
+    "'$before' == 'coarse' or '$method' == 'road' or $own <= 0.2"
   check "$name refined by the joint step" "'$st' == 'refined'"
   check "$name rotation error $deg <= 0.2 deg" "$deg <= 0.2"
   check "$name translation error $m <= 0.03 m" "$m <= 0.03"
   named=$(json "$OUT/joint.json" \
     "'joint photometric' in [i for i in j['images'] if i['name'] == '$name'][0]['message']")
-  check "$name's message names the joint step" "$named"
+  check "$name's message names the joint step (unless its own alignment holds it)" \
+    "$named or $held"
 done
 check "the other images hold their poses" "$(python3 - "$OUT" "$BLURRED" <<'PY'
 import json, sys
@@ -71,7 +78,11 @@ check "joint step lowers the color error ($e1 < $e0)" "$e1 < $e0"
 # Resume: the recolored spills are kept and reused, the output is the same.
 "$L" colorize "$B" --out "$OUT/again.ply" --data "$OUT/data" 2>"$OUT/again.log"
 grep "joint photometric" "$OUT/again.log"
-check "rerun resumes the recolored images" "$(grep -c '(0 recolored, 4 resumed)' "$OUT/again.log") == 1"
+# As many resumed as the step recolored (3 or 4: a dark frame its own
+# alignment holds is not recolored).
+moved=$(json "$OUT/joint.json" "sum('joint photometric' in i['message'] for i in j['images'])")
+check "rerun resumes the $moved recolored images" \
+  "$(grep -c "(0 recolored, $moved resumed)" "$OUT/again.log") == 1"
 check "rerun writes the same colored.ply" "$(cmp -s "$OUT/joint.ply" "$OUT/again.ply" && echo 1 || echo 0) == 1"
 
 # The same step in batches: at most 8 images' grays held per solve (the
