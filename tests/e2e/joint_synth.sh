@@ -59,7 +59,7 @@ for name in $BLURRED; do
   check "$name rotation error $deg <= 0.2 deg" "$deg <= 0.2"
   check "$name translation error $m <= 0.03 m" "$m <= 0.03"
   named=$(json "$OUT/joint.json" \
-    "'joint photometric' in [i for i in j['images'] if i['name'] == '$name'][0]['message']")
+    "'joint photometric' in [i for i in j['images'] if i['name'] == '$name'][0].get('message', '')")
   check "$name's message names the joint step (unless its own alignment holds it)" \
     "$named or $held"
 done
@@ -80,7 +80,7 @@ check "joint step lowers the color error ($e1 < $e0)" "$e1 < $e0"
 grep "joint photometric" "$OUT/again.log"
 # As many resumed as the step recolored (3 or 4: a dark frame its own
 # alignment holds is not recolored).
-moved=$(json "$OUT/joint.json" "sum('joint photometric' in i['message'] for i in j['images'])")
+moved=$(json "$OUT/joint.json" "sum('joint photometric' in i.get('message', '') for i in j['images'])")
 check "rerun resumes the $moved recolored images" \
   "$(grep -c "(0 recolored, $moved resumed)" "$OUT/again.log") == 1"
 check "rerun writes the same colored.ply" "$(cmp -s "$OUT/joint.ply" "$OUT/again.ply" && echo 1 || echo 0) == 1"
