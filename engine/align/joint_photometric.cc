@@ -492,7 +492,12 @@ JointResult SolveRound(const std::vector<JointImage>& images,
       so.linear_solver_type = ceres::DENSE_SCHUR;
     so.linear_solver_ordering.reset(ordering);
     so.max_num_iterations = poses_fixed ? 10 : options.max_iterations;
-    so.num_threads = options.threads;
+    // One thread: Ceres' multi-threaded evaluation sums in a different order
+    // from run to run, and with the coarse function_tolerance below that
+    // moved a rerun's poses by more than the 1e-6 deg a resumed session
+    // accepts (issue 17: the default bundle with 4 dark frames, 2 of 3
+    // spills recolored and different colored.ply bytes on a rerun).
+    so.num_threads = 1;
     so.logging_type = ceres::SILENT;
     // The sub-pixel end of the fit is decided on the full level; the
     // coarse ones only need to bring the poses into its basin.
