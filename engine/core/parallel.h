@@ -49,4 +49,16 @@ void ParallelFor(size_t n, int threads, Fn&& fn, size_t block = 4096) {
   if (error) std::rethrow_exception(error);
 }
 
+// fn(i) for every i in [0, n), one index at a time handed to the next free
+// worker: for few, uneven tasks (image renders, rows of a table).
+template <typename Fn>
+void ParallelForEach(size_t n, int threads, Fn&& fn) {
+  ParallelFor(
+      n, threads,
+      [&fn](size_t begin, size_t end) {
+        for (size_t i = begin; i < end; ++i) fn(i);
+      },
+      1);
+}
+
 }  // namespace limner

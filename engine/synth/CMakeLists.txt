@@ -2,7 +2,7 @@
 # and the align driver of the benchmarks, and evaluation (`limner eval`).
 add_library(limner_synth STATIC
   align_driver.cc camera_render.cc eval.cc glyphs.cc ground_truth.cc lidar_sim.cc rig_path.cc
-  street_layout.cc synth.cc synth_parallel.cc synth_scene.cc synth_texture.cc synthetic_scene.cc)
+  street_layout.cc synth.cc synth_scene.cc synth_texture.cc synthetic_scene.cc)
 target_link_libraries(limner_synth
   PUBLIC limner_pipeline
   PRIVATE ${OpenCV_LIBS} nlohmann_json::nlohmann_json)

@@ -4,7 +4,7 @@
 #include <cmath>
 
 #include "engine/core/check.h"
-#include "engine/synth/synth_parallel.h"
+#include "engine/core/parallel.h"
 #include "engine/synth/synth_random.h"
 #include "engine/synth/synth_texture.h"
 
@@ -43,7 +43,7 @@ PixelRays::PixelRays(const Camera& camera, int samples_per_pixel, int threads)
   if (n > kMaxTabulatedSamples) return;
   table_.resize(n);
   const size_t row = static_cast<size_t>(camera.width) * spp_;
-  ParallelFor(camera.height, threads, [&](int v, int) { ComputeRow(v, table_.data() + v * row); });
+  ParallelForEach(camera.height, threads, [&](int v) { ComputeRow(v, table_.data() + v * row); });
 }
 
 void PixelRays::ComputeRow(int v, Eigen::Vector3f* out) const {
@@ -77,7 +77,7 @@ cv::Mat RenderImage(const Scene& scene, const Camera& camera, const PixelRays& r
   // Rows in bands so that workers share the image.
   const int band = 8;
   const int bands = (camera.height + band - 1) / band;
-  ParallelFor(bands, threads, [&](int b, int) {
+  ParallelForEach(bands, threads, [&](int b) {
     std::vector<Eigen::Vector3f> scratch;
     Hit hit;
     for (int v = b * band; v < std::min(camera.height, (b + 1) * band); ++v) {

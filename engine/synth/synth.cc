@@ -21,6 +21,7 @@
 #include <vector>
 
 #include "engine/core/check.h"
+#include "engine/core/parallel.h"
 #include "engine/io/atomic_file.h"
 #include "engine/io/camera_yaml.h"
 #include "engine/io/ply_io.h"
@@ -30,7 +31,6 @@
 #include "engine/synth/lidar_sim.h"
 #include "engine/synth/rig_path.h"
 #include "engine/synth/street_layout.h"
-#include "engine/synth/synth_parallel.h"
 #include "engine/synth/synth_random.h"
 
 namespace limner::synth {
@@ -85,7 +85,7 @@ uint64_t CountReturnsParallel(const LidarSimulator& lidar, int threads) {
   const uint64_t kept = lidar.kept_beams();
   const int tasks = static_cast<int>((kept + kChunkBeams - 1) / kChunkBeams);
   std::atomic<uint64_t> total{0};
-  ParallelFor(tasks, threads, [&](int task, int) {
+  ParallelForEach(tasks, threads, [&](int task) {
     const uint64_t j0 = static_cast<uint64_t>(task) * kChunkBeams;
     total += lidar.CountReturns(j0, std::min(kept, j0 + kChunkBeams));
   });
@@ -290,7 +290,7 @@ SynthSummary WriteSynthBundle(const std::string& out_dir, const SynthOptions& o)
                     elapsed());
     };
     if (o.images >= 2 * threads) {
-      ParallelFor(o.images, threads, [&](int i, int) { render(i, 1); });
+      ParallelForEach(o.images, threads, [&](int i) { render(i, 1); });
     } else {
       for (int i = 0; i < o.images; ++i) render(i, threads);
     }
@@ -314,7 +314,7 @@ SynthSummary WriteSynthBundle(const std::string& out_dir, const SynthOptions& o)
     uint64_t written = 0;
     for (uint64_t first = 0; first < chunks; first += batch) {
       const int n = static_cast<int>(std::min<uint64_t>(batch, chunks - first));
-      ParallelFor(n, threads, [&](int k, int) {
+      ParallelForEach(n, threads, [&](int k) {
         Chunk& c = work[k];
         c.points.clear();
         const uint64_t j0 = (first + k) * kChunkBeams;
