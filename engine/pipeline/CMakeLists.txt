@@ -1,6 +1,6 @@
 # limner_pipeline: the in-memory reference pipeline (ColorizeBundle), its
 # stages callable one at a time, the joint stage and report.json.
-add_library(limner_pipeline STATIC joint_stage.cc pipeline.cc report.cc)
+add_library(limner_pipeline STATIC image_file.cc joint_stage.cc pipeline.cc report.cc)
 target_link_libraries(limner_pipeline
   PUBLIC limner_align limner_io
   PRIVATE ${OpenCV_LIBS} nlohmann_json::nlohmann_json)

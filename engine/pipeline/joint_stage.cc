@@ -8,6 +8,7 @@
 #include "engine/core/check.h"
 #include "engine/core/parallel.h"
 #include "engine/core/stats.h"
+#include "engine/pipeline/image_file.h"
 
 namespace limner {
 namespace {
@@ -335,7 +336,7 @@ void JointStep::SolveBatch(const Batch& batch, std::vector<char>* accepted_now) 
     images[l].camera = &cameras_.at(entries_[i].camera);
     images[l].world_from_camera = r.world_from_camera;
     images[l].refined = batch_of_[i] != id || (all_move_ && HoldsItsPose(r));
-    grays[l] = cv::imread(entries_[i].path, cv::IMREAD_GRAYSCALE);
+    grays[l] = DecodeImageFile(entries_[i].path, cv::IMREAD_GRAYSCALE);
     LIMNER_CHECK(!grays[l].empty(),
                  entries_[i].path << ": cannot decode image for the joint stage");
     images[l].gray = ImageView{grays[l].data, grays[l].cols, grays[l].rows, grays[l].step};

@@ -10,6 +10,7 @@
 #include "engine/core/check.h"
 #include "engine/core/clock.h"
 #include "engine/core/parallel.h"
+#include "engine/pipeline/image_file.h"
 #include "engine/pipeline/joint_stage.h"
 
 namespace limner {
@@ -23,7 +24,7 @@ namespace {
 constexpr int kStripOverlapPx = 32;
 
 cv::Mat LoadImageChecked(const std::string& path, const Camera* camera) {
-  cv::Mat pixels = cv::imread(path, cv::IMREAD_COLOR);
+  cv::Mat pixels = DecodeImageFile(path, cv::IMREAD_COLOR);
   LIMNER_CHECK(!pixels.empty(), path << ": cannot decode image (not a PNG/JPEG, or corrupt)");
   if (camera != nullptr)
     LIMNER_CHECK(pixels.cols == camera->width && pixels.rows == camera->height,

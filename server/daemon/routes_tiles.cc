@@ -5,6 +5,7 @@
 // Eigen (via the storage headers) before httplib: httplib pulls in
 // <resolv.h>, whose `_res` macro breaks Eigen's product kernels.
 #include "storage/viewer/tile_server.h"
+#include "engine/pipeline/image_file.h"
 #include "storage/lod.h"
 #include "storage/tile_store.h"
 #include <opencv2/imgcodecs.hpp>
@@ -177,7 +178,7 @@ class ImageCache {
     if (ec) throw ApiError(404, "not_found", "the image file is missing");
     const std::string key = path + "@" + std::to_string(mtime.time_since_epoch().count());
     return images_.GetOrLoad(key, [&](size_t* bytes) {
-      auto image = std::make_shared<const cv::Mat>(cv::imread(path, cv::IMREAD_COLOR));
+      auto image = std::make_shared<const cv::Mat>(DecodeImageFile(path, cv::IMREAD_COLOR));
       if (image->empty()) throw ApiError(400, "bad_image", "the image cannot be decoded");
       *bytes = image->total() * image->elemSize();
       return image;

@@ -93,6 +93,17 @@ expect 400 "file name" -- -X PUT "${AUTH[@]}" --data-binary @"$OUT/base/images/$
 expect 400 "file name" -- --path-as-is -X PUT "${AUTH[@]}" --data-binary @"$OUT/base/images/$IMG" "$B/images/../../x.png?pose=$POSE"
 echo "not a png" >"$OUT/junk.png"
 expect 400 "images/junk.png" "decode" -- -X PUT "${AUTH[@]}" --data-binary @"$OUT/junk.png" "$B/images/junk.png?pose=$POSE"
+# A 60-byte PNG whose header declares 40000 x 40000 pixels (issue 18 #15):
+# OpenCV's size assertion escaped as a 500.
+python3 - "$OUT/bomb.png" <<'PY'
+import struct, sys, zlib
+def chunk(kind, data):
+    return struct.pack('>I', len(data)) + kind + data + struct.pack('>I', zlib.crc32(kind + data))
+png = b'\x89PNG\r\n\x1a\n' + chunk(b'IHDR', struct.pack('>IIBBBBB', 40000, 40000, 8, 2, 0, 0, 0))
+png += chunk(b'IDAT', zlib.compress(b'\0' * 16)) + chunk(b'IEND', b'')
+open(sys.argv[1], 'wb').write(png)
+PY
+expect 400 "images/bomb.png" "2^30 pixels" -- -X PUT "${AUTH[@]}" --data-binary @"$OUT/bomb.png" "$B/images/bomb.png?pose=$POSE"
 python3 - "$OUT/small.png" <<'PY'
 import sys, zlib, struct
 def chunk(t, d): return struct.pack('>I', len(d)) + t + d + struct.pack('>I', zlib.crc32(t + d))
