@@ -189,11 +189,35 @@ SessionStore::SessionStore(const StoreOptions& options) : options_(options) {
   const int64_t requeued = queue_->RequeueRunning();
   if (requeued > 0)
     Log("requeued " + std::to_string(requeued) + " jobs left running by a previous run");
+  const size_t removed = RemoveInterruptedWrites();
+  if (removed > 0) Log("removed " + std::to_string(removed) + " files left by an interrupted run");
 }
 
 SessionStore::~SessionStore() {
   StopWorkers();
   if (lock_fd_ >= 0) ::close(lock_fd_);
+}
+
+// Only this daemon writes under the data dir (limnerd.lock), and nothing is
+// being written at start: an upload body (uploads/*.part) or a temporary of
+// an atomic write (NAME.tmp.XXXXXX: spills, reports, exports) that exists
+// now belongs to a run that was killed. Each can be up to a map's size.
+size_t SessionStore::RemoveInterruptedWrites() {
+  size_t removed = 0;
+  std::error_code ec;
+  const DataLayout data(options_.data_dir);
+  for (const auto& session : fs::directory_iterator(data.sessions_dir(), ec)) {
+    const SessionLayout paths(session.path().string());
+    std::vector<fs::path> stale;
+    for (const auto& e : fs::directory_iterator(paths.uploads_dir(), ec))
+      if (e.path().extension() == ".part") stale.push_back(e.path());
+    for (const auto& run : fs::directory_iterator(paths.runs_dir(), ec))
+      for (const auto& e : fs::directory_iterator(run.path(), ec))
+        if (e.path().filename().string().find(".tmp.") != std::string::npos)
+          stale.push_back(e.path());
+    for (const fs::path& p : stale) removed += fs::remove(p, ec);
+  }
+  return removed;
 }
 
 void SessionStore::Log(const std::string& line) const {

@@ -116,6 +116,9 @@ class SessionStore {
   std::shared_ptr<StoreColorizer> OpenStore(const std::string& sid, int64_t run, SessionData* data);
   size_t SessionCacheMb() const;
   void WorkerLoop();
+  // At start: removes what writes interrupted by a kill left behind; returns
+  // how many files.
+  size_t RemoveInterruptedWrites();
   void RunImageJob(const JobRow& job);
   void RunMergeJob(const JobRow& job);
   std::string SessionJsonFromRow(const SessionRow& row);

@@ -31,8 +31,21 @@ echo "killed with $before_done done, $before_running running, $before_queued que
 [ "$before_queued" -ge 1 ] || fail "nothing was left queued at the kill: the test needs a middle"
 [ "$before_running" -ge 1 ] || fail "nothing was running at the kill"
 
+# What a kill -9 leaves (issue 18 #20): an upload body being received and a
+# spill being written. A restart removes both; nothing else goes.
+RUN_DIR=$(ls -d "$OUT/data/sessions/$SID/runs/"*/ | head -1)
+head -c 100000 /dev/zero >"$OUT/data/sessions/$SID/uploads/0123456789ab.part"
+head -c 1000 /dev/zero >"$RUN_DIR/img-7.cand.tmp.Ab12Cd"
+kept_before=$(ls "$RUN_DIR" | grep -vc '\.tmp\.' || true)
 start_daemon "$OUT/data" "$PORT" "$OUT/limnerd.log" --threads 2
 grep -q "requeued" "$OUT/limnerd.log" || fail "restart did not requeue the running jobs"
+[ ! -e "$OUT/data/sessions/$SID/uploads/0123456789ab.part" ] || fail "a stale upload body survived the restart"
+[ ! -e "$RUN_DIR/img-7.cand.tmp.Ab12Cd" ] || fail "a stale spill temporary survived the restart"
+# Ours, and the temporaries of the jobs the kill interrupted.
+removed=$(grep -o "removed [0-9]* files left by an interrupted run" "$OUT/limnerd.log" | grep -o "[0-9]*" | head -1)
+[ "${removed:-0}" -ge 2 ] || fail "restart did not report the files it removed"
+echo "ok: the restart removed $removed files a kill left (2 planted)"
+[ "$(ls "$RUN_DIR" | grep -vc '\.tmp\.' || true)" -ge "$kept_before" ] || fail "the restart removed real run files"
 "$L" wait "$SID" --server "$URL" --timeout 180 2>/dev/null
 "$L" export "$SID" --out "$OUT/daemon.ply" --server "$URL" 2>/dev/null
 curl -sf "$URL/api/v1/sessions/$SID/jobs" >"$OUT/jobs_after.json"
