@@ -662,10 +662,18 @@ std::string SessionStore::StartProcessing(const std::string& sid, bool refine,
       entries.push_back(std::move(b));
     }
   } else {
+    // Named: the image without a pose that sends every image through the
+    // trajectory, and the image that then lacks the timestamp it needs.
+    const auto unposed = std::find_if(images.begin(), images.end(),
+                                      [](const ImageRow& im) { return im.pose.empty(); });
     for (const ImageRow& im : images)
-      LIMNER_CHECK(im.has_timestamp, "image '" << im.filename
-                                               << "' has neither pose nor timestamp, and other "
-                                                  "images have no pose either");
+      LIMNER_CHECK(
+          im.has_timestamp,
+          "image '" << im.filename << "' has "
+                    << (im.pose.empty() ? "neither pose nor timestamp" : "a pose but no timestamp")
+                    << ", and image '" << unposed->filename
+                    << "' has no pose: give every image pose=, or every image "
+                       "timestamp= (with the trajectory and the extrinsic)");
     LIMNER_CHECK(row.has_trajectory && row.has_extrinsic,
                  "images without pose= need the trajectory and the extrinsic: PUT trajectory "
                  "and PUT extrinsic first");

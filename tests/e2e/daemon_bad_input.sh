@@ -281,6 +281,12 @@ check "the session keeps its map's points" \
   "$(curl -s "$A/sessions/$S2" | python3 -c 'import json,sys; print(json.load(sys.stdin)["points"])') == 20219"
 curl -sf "${AUTH[@]}" -X DELETE "$A/sessions/$S2" >/dev/null || fail "delete $S2"
 
+# Posed and timestamped images mixed (issue 18 #21): the error named a posed
+# image as having "neither pose nor timestamp". It names both now.
+curl -sf "${AUTH[@]}" -X PUT --data-binary @"$OUT/base/images/$IMG" "$B/images/stamped.png?timestamp=1.5" >/dev/null ||
+  fail "upload of a timestamped image"
+expect 400 "a pose but no timestamp" "image 'stamped.png' has no pose" -- -X POST "${AUTH[@]}" -d '{}' "$B/process"
+
 # DELETE cancels; the good session and the daemon are untouched.
 curl -sf "${AUTH[@]}" -X DELETE "$B" >/dev/null || fail "delete failed"
 expect 404 "not found" -- "$B"
