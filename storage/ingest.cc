@@ -274,6 +274,8 @@ class Ingester {
   const IngestOptions& options_;
   const double s_;  // tile edge of the read pass; the split may refine it
   const float cells_per_m_ = static_cast<float>(kSubCellsPerAxis / s_);
+  // Tile indices of the read pass, then of the split (x 4), stay in int32.
+  const double max_coordinate_ = s_ * double(1 << 28);
   const StoreLayout layout_{dir_};
   const std::string point_tiles_tmp_ = layout_.point_tiles() + ".tmp";
   IngestResult result_;
@@ -401,6 +403,11 @@ void Ingester::PartitionChunk(const PointCloud& chunk) {
   const bool with_i = chunk.has_intensity();
   for (size_t i = 0; i < n; ++i) {
     const Eigen::Vector3d& p = chunk.positions[i];
+    if (!(std::abs(p.x()) < max_coordinate_ && std::abs(p.y()) < max_coordinate_ &&
+          std::abs(p.z()) < max_coordinate_))
+      LIMNER_THROW(map_path_ << ": point " << next_index_ + i << " at (" << p.x() << ", " << p.y()
+                             << ", " << p.z() << ") lies outside the +-" << max_coordinate_
+                             << " m the tile grid spans: shift the map's origin");
     const TileKey key{static_cast<int32_t>(std::floor(p.x() / s_)),
                       static_cast<int32_t>(std::floor(p.y() / s_)),
                       static_cast<int32_t>(std::floor(p.z() / s_))};

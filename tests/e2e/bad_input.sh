@@ -41,6 +41,19 @@ open(p, 'wb').write(data)
 PY
 expect_failure nan_map "map.ply" "NaN"
 
+# A coordinate the int32 tile grid cannot hold (issue 18 #16): it was
+# accepted and the point silently moved. Refused with the point's index.
+variant far_map
+python3 - "$OUT/far_map/map.ply" <<'PY'
+import sys, struct
+p = sys.argv[1]
+data = bytearray(open(p, 'rb').read())
+end = data.index(b'end_header\n') + len(b'end_header\n')
+data[end:end + 4] = struct.pack('<f', 5e13)  # x of the first point
+open(p, 'wb').write(data)
+PY
+expect_failure far_map "map.ply" "point 0" "tile grid"
+
 variant count_map
 python3 - "$OUT/count_map/map.ply" <<'PY'
 import sys, re
