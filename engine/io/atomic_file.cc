@@ -1,6 +1,7 @@
 #include "engine/io/atomic_file.h"
 
 #include <fcntl.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <cerrno>
@@ -14,6 +15,26 @@
 
 namespace limner {
 
+namespace {
+
+// The process's umask, read without changing it (umask(2) would, for every
+// thread at once); 022 where /proc does not say.
+mode_t CurrentUmask() {
+  std::ifstream status("/proc/self/status");
+  std::string key;
+  while (status >> key) {
+    if (key == "Umask:") {
+      unsigned mask = 022;
+      status >> std::oct >> mask;
+      return static_cast<mode_t>(mask);
+    }
+    status.ignore(1 << 12, '\n');
+  }
+  return 022;
+}
+
+}  // namespace
+
 std::string UniqueTemporaryBeside(const std::string& path) {
   // mkstemp: a name no other thread or process writing the same target has
   // (a name of the pid alone is shared by every thread of the process).
@@ -21,6 +42,9 @@ std::string UniqueTemporaryBeside(const std::string& path) {
   const int fd = ::mkstemp(name.data());
   LIMNER_CHECK(fd >= 0,
                "cannot create a temporary file beside '" << path << "': " << std::strerror(errno));
+  // mkstemp makes it 0600; the renamed file gets the mode any new file gets.
+  static const mode_t kMode = 0666 & ~CurrentUmask();
+  ::fchmod(fd, kMode);
   ::close(fd);
   return name;
 }

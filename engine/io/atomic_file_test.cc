@@ -1,6 +1,7 @@
 #include "engine/io/atomic_file.h"
 
 #include <gtest/gtest.h>
+#include <sys/stat.h>
 
 #include <filesystem>
 #include <fstream>
@@ -46,6 +47,18 @@ TEST(AtomicFile, ConcurrentWritersOfOneTargetDoNotShareATemporary) {
   size_t files = 0;
   for (const auto& e : std::filesystem::directory_iterator(dir.path())) files += !e.is_directory();
   EXPECT_EQ(files, 1u) << "temporaries left behind";
+}
+
+// A committed file has the mode any new file gets (mkstemp's 0600 would
+// hide exports and reports from the other users of a shared data dir).
+TEST(AtomicFile, CommittedFileHasTheUsualMode) {
+  limner::testing::TempDir dir;
+  WriteFileAtomically(dir.path() + "/report.json", "{}");
+  const mode_t mask = ::umask(0);
+  ::umask(mask);
+  struct stat st {};
+  ASSERT_EQ(::stat((dir.path() + "/report.json").c_str(), &st), 0);
+  EXPECT_EQ(st.st_mode & 0777, 0666u & ~mask);
 }
 
 TEST(AtomicFile, AnUncommittedFileLeavesNothing) {
